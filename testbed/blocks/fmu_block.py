@@ -201,7 +201,7 @@ class FMUBlock(Block):
     def output_getter(self, which: tuple[int, ...]):
         get = self.instance.float_getter([self._out_vars[j].valueReference for j in which])
         if self.kind == "cs":
-            return lambda t: get()
+            return get  # takes (and ignores) the time
         set_time = self._set_time
 
         def get_me(t: float):

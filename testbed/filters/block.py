@@ -110,16 +110,16 @@ class SafetyFilterBlock(BufferedBlock):
         pol_idx = n_in + f.idx["policy"]
         if f.compiled_step is not None:
             io = f.compiled_step.new_buffer()
-            call = f.compiled_step.call
+            run = f.compiled_step.runner(io)
             if self._backup is None:
                 def compute() -> None:
-                    call(io)
+                    run()
                     dirty[0] = False
             else:
                 backup = f._apply_backup_c
 
                 def compute() -> None:
-                    call(io)
+                    run()
                     if io[pol_idx] == 3.0:
                         backup(io)
                     dirty[0] = False

@@ -29,29 +29,21 @@ back to the Python path (``compiled="auto"``, with a warning and
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 from importlib import resources
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from testbed.core.errors import TestbedError
+from testbed.native import fastcall
+from testbed.native.compiler import CompileError, cache_root, compile_shared
 
-
-class CompileError(TestbedError):
-    """The C path of a filter could not be built (no compiler, compiler error)."""
+__all__ = ["CompileError", "CompiledStep", "cache_dir", "compile_source", "generate_source"]
 
 
 def cache_dir() -> Path:
-    """Root of the compiled-filter cache (``TESTBED_CACHE`` or ``~/.cache/testbed``)."""
-    root = os.environ.get("TESTBED_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "testbed"
-    return base / "filters"
+    """Root of the compiled-filter cache (``TESTBED_CACHE`` or ``~/.cache/testbed``, then ``filters``)."""
+    return cache_root() / "filters"
 
 
 def _c_array(name: str, ctype: str, values, fmt: str = "{:.17g}") -> str:
@@ -158,32 +150,8 @@ def compile_source(src: str, *, cc: str | None = None) -> Path:
         If no C compiler is found or compilation fails (the compiler's
         message is included).
     """
-    digest = hashlib.sha256(src.encode()).hexdigest()[:24]
-    d = cache_dir() / digest
-    lib = d / "libtbfilter.so"
-    if lib.exists():
-        return lib
-    cc = cc or os.environ.get("CC") or "gcc"
-    exe = shutil.which(cc)
-    if exe is None:
-        raise CompileError(f"C compiler {cc!r} not found on PATH; the filter's compiled path needs gcc")
-    d.mkdir(parents=True, exist_ok=True)
-    # each builder compiles its own copy of the source (a concurrent builder rewriting a shared file could
-    # hand gcc a truncated one); the library and the kept source are then replaced atomically
-    fd, csrc = tempfile.mkstemp(suffix=".c", dir=d)
-    with os.fdopen(fd, "w") as fh:
-        fh.write(src)
-    fd, tmp = tempfile.mkstemp(suffix=".so", dir=d)
-    os.close(fd)
-    cmd = [exe, "-O2", "-shared", "-fPIC", "-fno-math-errno", "-o", tmp, csrc, "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        os.unlink(tmp)
-        os.replace(csrc, d / "tbfilter.c")
-        raise CompileError(f"compiling {d / 'tbfilter.c'} failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
-    os.replace(csrc, d / "tbfilter.c")
-    os.replace(tmp, lib)  # atomic: concurrent builders of the same hash are harmless
-    return lib
+    return compile_shared(src, subdir="filters", filename="libtbfilter.so", source_name="tbfilter.c", cc=cc,
+                          purpose="the filter's compiled path")
 
 
 class CompiledStep:
@@ -241,3 +209,34 @@ class CompiledStep:
         io[0:self.n_in] = inputs
         self._fn(io)
         return io[self.out_off:self.out_off + self.n_out]
+
+    def runner(self, io=None):
+        """``run()``: one step on ``io`` (default the own buffer), returning the C status code.
+
+        Through the step-loop extension (:mod:`testbed.native.fastcall`) when
+        it is available: no ctypes conversion per call.
+        """
+        io = self.io if io is None else io
+        ext = fastcall.load()
+        if ext is None:
+            fn = self._fn
+            return lambda: fn(io)
+        return ext.IoCall(ctypes.cast(self._fn, ctypes.c_void_p).value, ctypes.addressof(io), len(io), 0,
+                          self.out_off, 0, (self._lib, io))
+
+    def stepper(self, io=None):
+        """``step(inputs) -> outputs``: write the inputs into ``io`` (default the own buffer), run, read.
+
+        The outputs are a new list of ``n_out`` floats on either path.
+        """
+        io = self.io if io is None else io
+        ext = fastcall.load()
+        n_in, o, n_out, fn = self.n_in, self.out_off, self.n_out, self._fn
+        if ext is None:
+            def step(inputs):
+                io[0:n_in] = inputs
+                fn(io)
+                return io[o:o + n_out]
+            return step
+        return ext.IoCall(ctypes.cast(fn, ctypes.c_void_p).value, ctypes.addressof(io), len(io), n_in, o, n_out,
+                          (self._lib, io))

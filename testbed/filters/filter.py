@@ -665,7 +665,7 @@ class SafetyFilter:
         return self._step(inputs)
 
     def _make_step(self):
-        st_i, pol_i, n_in, n_out = self.idx["status"], self.idx["policy"], self.n_in, self.n_out
+        st_i, pol_i, n_out = self.idx["status"], self.idx["policy"], self.n_out
         cnt, pcnt = self._cnt, self._pcnt
         if self.compiled_step is None:
             python_step = self.python_step
@@ -679,20 +679,19 @@ class SafetyFilter:
                 return out
             return step_py
         cs = self.compiled_step
-        io, call, o = cs.io, cs.call, cs.out_off
+        io, o, run = cs.io, cs.out_off, cs.stepper()
         backup = self._apply_backup_c
-        o_st, o_pol = o + st_i, o + pol_i
 
         def step_c(inputs):
-            io[0:n_in] = inputs
-            call(io)
-            pol = io[o_pol]
+            out = run(inputs)
+            pol = out[pol_i]
             if pol:
                 if pol == 3.0:
                     backup(io)
+                    out = io[o:o + n_out]
                 pcnt[int(pol)] += 1
-            cnt[int(io[o_st])] += 1
-            return io[o:o + n_out]
+            cnt[int(out[st_i])] += 1
+            return out
         return step_c
 
     def _apply_backup_c(self, io) -> None:

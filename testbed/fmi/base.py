@@ -91,6 +91,32 @@ class FmiInstance:
         fn.restype = c_int
         return fn, c_void_p(self.c)
 
+    def _fast(self, name: str):
+        """``(extension, address of the C function, address of the component, on_error)``, or None.
+
+        The step-loop extension (:mod:`testbed.native.fastcall`) calls the FMU's
+        function directly, without ctypes' per-call conversion; ``on_error`` is
+        what it calls on a failed status (it raises :class:`FmiCallError`).
+        """
+        from ctypes import cast
+
+        from testbed.native import fastcall
+
+        ext = fastcall.load()
+        if ext is None:
+            return None
+        fn, comp = self._raw(name)
+        log = self.log
+        label = name
+
+        def on_error(status: int, value: float) -> None:
+            if status == -1:
+                raise FmiCallError(f"{label} (the FMU requested termination)", 3, log)
+            if status == -2:
+                raise FmiCallError(f"{label} (returned early at t = {value})", 3, log)
+            raise FmiCallError(label, status, log)
+        return ext, cast(fn, c_void_p).value, comp.value or 0, on_error
+
     def _check(self, name: str, status: int) -> None:
         if status > 1:
             raise FmiCallError(name, status, self.log)

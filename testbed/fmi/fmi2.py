@@ -78,6 +78,10 @@ class Fmi2Instance(FmiInstance):
             raise FmiCallError(f"{fn}({variable.name}={value!r})", 3, self.log) from exc
 
     def float_setter(self, vrs):
+        fast = self._fast("fmi2SetReal")
+        if fast is not None:
+            ext, fn, comp, on_error = fast
+            return ext.RealSetter(2, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi2SetReal"), self.log, c_size_t(n)
@@ -90,11 +94,15 @@ class Fmi2Instance(FmiInstance):
         return set_real
 
     def float_getter(self, vrs):
+        fast = self._fast("fmi2GetReal")
+        if fast is not None:
+            ext, fn, comp, on_error = fast
+            return ext.RealGetter(2, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi2GetReal"), self.log, c_size_t(n)
 
-        def get_real():
+        def get_real(_t: float = 0.0):
             s = fn(c, vr, n_, buf)
             if s > 1:
                 raise FmiCallError("fmi2GetReal", s, log)
@@ -102,6 +110,10 @@ class Fmi2Instance(FmiInstance):
         return get_real
 
     def stepper(self):
+        fast = self._fast("fmi2DoStep")
+        if fast is not None:
+            ext, fn, comp, on_error = fast
+            return ext.Stepper(2, fn, comp, on_error, self)
         (fn, c), log, true = self._raw("fmi2DoStep"), self.log, c_int(1)
 
         def do_step(t, h):

@@ -61,6 +61,10 @@ class Fmi3Instance(FmiInstance):
             raise FmiCallError(f"fmi3{name[0].upper()}{name[1:]}({variable.name}={value!r})", 3, self.log) from exc
 
     def float_setter(self, vrs):
+        fast = self._fast("fmi3SetFloat64")
+        if fast is not None:
+            ext, fn, comp, on_error = fast
+            return ext.RealSetter(3, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi3SetFloat64"), self.log, c_size_t(n)
@@ -73,11 +77,15 @@ class Fmi3Instance(FmiInstance):
         return set_float64
 
     def float_getter(self, vrs):
+        fast = self._fast("fmi3GetFloat64")
+        if fast is not None:
+            ext, fn, comp, on_error = fast
+            return ext.RealGetter(3, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi3GetFloat64"), self.log, c_size_t(n)
 
-        def get_float64():
+        def get_float64(_t: float = 0.0):
             s = fn(c, vr, n_, buf, n_)
             if s > 1:
                 raise FmiCallError("fmi3GetFloat64", s, log)
@@ -85,6 +93,10 @@ class Fmi3Instance(FmiInstance):
         return get_float64
 
     def stepper(self):
+        fast = self._fast("fmi3DoStep")
+        if fast is not None:
+            ext, fn, comp, on_error = fast
+            return ext.Stepper(3, fn, comp, on_error, self)
         (fn, c), log, true = self._raw("fmi3DoStep"), self.log, c_bool(True)
         ev, term, early, last = c_bool(), c_bool(), c_bool(), c_double()
         refs = (byref(ev), byref(term), byref(early), byref(last))
