@@ -180,16 +180,19 @@ def test_nan_output_is_caught_with_block_port_and_time():
 def test_recording_selection_csv_roundtrip_and_determinism(tmp_path):
     d = feedback()
     r1 = Simulator(d, 0.01, record=["plant.x", "plant.u"]).run(0.2)
-    assert r1.columns == ["plant.x", "ctrl.u"] and r1.units == ["m", "m/s"]
+    # an input's column keeps the address asked for and holds the signal that feeds it
+    assert r1.columns == ["plant.x", "plant.u"] and r1.units == ["m", "m/s"]
+    both = Simulator(feedback(), 0.01, record=["ctrl.u", "plant.u"]).run(0.2)
+    np.testing.assert_array_equal(both["plant.u"], both["ctrl.u"])
     p = r1.to_csv(tmp_path / "ts.csv")
-    assert p.read_text().splitlines()[0] == "time [s],plant.x [m],ctrl.u [m/s]"
+    assert p.read_text().splitlines()[0] == "time [s],plant.x [m],plant.u [m/s]"
     back = SimulationResult.from_csv(p)
     np.testing.assert_array_equal(back.data, r1.data)
     np.testing.assert_array_equal(back.time, r1.time)
     r2 = Simulator(feedback(), 0.01, record=["plant.x", "plant.u"]).run(0.2)
     np.testing.assert_array_equal(r1.data, r2.data)
     df = r1.to_dataframe()
-    assert list(df.columns) == ["time", "plant.x", "ctrl.u"] and df.attrs["units"]["plant.x"] == "m"
+    assert list(df.columns) == ["time", "plant.x", "plant.u"] and df.attrs["units"]["plant.x"] == "m"
 
 
 def test_unconnected_input_uses_port_start():

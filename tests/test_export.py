@@ -194,7 +194,14 @@ def test_acc_campaign_with_fmu_true_gives_the_same_commands(tmp_path):
         np.testing.assert_allclose(tb["cbf.u"], ta["cbf.u"], rtol=1e-9, atol=0)
         np.testing.assert_array_equal(tb["cbf.status"], ta["cbf.status"])
         np.testing.assert_allclose(tb["cbf.B.h"], ta["cbf.B.h"], rtol=1e-9, atol=1e-12)
-        assert "cbf.u_nom" in ta.columns and "cbf.u_nom" not in tb.columns  # the echo of the input is not an output
+        # the FMU has no echo output of its nominal input: the input's signal is recorded under the same column,
+        # so the deviation statistics are the Python filter's
+        np.testing.assert_array_equal(tb["cbf.u_nom"], ta["cbf.u_nom"])
+        for key in ("fraction_active", "activation_episodes", "infeasible_steps", "fallback_steps", "max_deviation",
+                    "mean_deviation"):
+            assert fm["filters"]["cbf"][key] == py["filters"]["cbf"][key], key
+        assert py["filters"]["cbf"]["max_deviation"] > 0
+        assert fm["filters"]["cbf"]["engine"].startswith("fmu (") and py["filters"]["cbf"]["engine"] == "c"
     assert recs[("hold", True)]["status"] == "passed"
 
 
@@ -206,6 +213,15 @@ def test_exported_fmu_path_replaces_the_block(fmus, tmp_path):
 
 def test_f16_envelope_campaign_with_the_fmu_gives_the_same_commands(fmus, tmp_path):
     ta, tb = _compare_runs(tmp_path, F16, "protection", 0, fmus["f16"].path, stop=4.0)
+    # a plain kind = "fmu" block recognises the exported filter: its statistics reach summary.csv
+    import pandas as pd
+
+    sa, sb = (pd.read_csv(tmp_path / d / "summary.csv") for d in ("a", "b"))
+    for col in ("protection.fraction_active", "protection.infeasible_steps", "protection.fallback_steps",
+                "protection.min_h", "protection.max_deviation"):
+        assert col in sb.columns, col
+        np.testing.assert_allclose(sb[col], sa[col], rtol=1e-9, err_msg=col)
+    assert sb["protection.fraction_active"].iloc[0] > 0
     np.testing.assert_allclose(tb["protection.elevator"], ta["protection.elevator"], rtol=1e-9, atol=0)
     np.testing.assert_array_equal(tb["protection.status"], ta["protection.status"])
     assert np.any(ta["protection.status"] == 1)  # the protection acted in this window

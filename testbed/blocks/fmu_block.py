@@ -34,6 +34,39 @@ def _unit(v) -> str:
     return v.unit or (getattr(declared, "unit", None) if declared is not None else None) or ""
 
 
+def exported_filter_signals(md, block: str, inputs: Sequence[str] | None = None,
+                            outputs: Sequence[str] | None = None) -> dict | None:
+    """The recorded columns the filter statistics read, when the FMU is an exported safety filter; else None.
+
+    An exported filter is recognised by its model description's
+    ``generationTool`` (``testbed export-filter``) and its ``status`` output.
+    The nominal commands are the inputs named ``<u>_nom`` whose filtered
+    command ``<u>`` is an output; every output named ``<barrier>.h`` is a
+    barrier value.  ``inputs`` / ``outputs`` are the exposed variables
+    (default: every float input / output).
+    """
+    if "export-filter" not in (md.generationTool or ""):
+        return None
+    if inputs is None:
+        inputs = [v.name for v in md.modelVariables if v.causality == "input" and v.type in _FLOAT]
+    if outputs is None:
+        outputs = [v.name for v in md.modelVariables if v.causality == "output" and v.type in _FLOAT]
+    if "status" not in outputs:
+        return None
+    noms = [u for u in inputs if u.endswith("_nom") and u[:-4] in outputs]
+    cols: dict = {"status": f"{block}.status"}
+    h = [f"{block}.{o}" for o in outputs if o.endswith(".h")]
+    if h:
+        cols["h"] = h
+    if noms:
+        cols["u_nom"] = [f"{block}.{u}" for u in noms]
+        cols["u"] = [f"{block}.{u[:-4]}" for u in noms]
+    for key in ("solve_time", "policy"):
+        if key in outputs:
+            cols[key] = f"{block}.{key}"
+    return cols
+
+
 class FMUBlock(Block):
     """An FMU as a block.
 
@@ -157,6 +190,11 @@ class FMUBlock(Block):
 
     def output_dependencies(self) -> dict[int, tuple[int, ...]]:
         return self._deps
+
+    def filter_signals(self) -> dict | None:
+        """The columns of the filter statistics, for an FMU written by ``testbed export-filter``; else None."""
+        return exported_filter_signals(self.md, self.name, [p.name for p in self.inputs],
+                                       [p.name for p in self.outputs])
 
     def describe(self) -> str:
         return f"FMU {self.name!r} ({self.path.name}, FMI {self.fmi_version} {self.kind.upper()})"

@@ -36,7 +36,7 @@ def build_diagram(spec: RunSpec, model=None, builtin_fmus: dict | None = None):
     """Return ``(diagram, simulation_section, block_configs)`` of a run spec."""
     from testbed.campaign.schema import CampaignFile
 
-    model = model or CampaignFile.model_validate(spec.config)
+    model = model or CampaignFile.model_validate(spec.config, context={"base_dir": spec.base_dir})
     ctx = BuildContext(Path(spec.base_dir), seed=spec.seed, extras={"builtin_fmus": builtin_fmus or {}})
     d = Diagram()
     for name, cfg in model.blocks.items():
@@ -44,6 +44,23 @@ def build_diagram(spec: RunSpec, model=None, builtin_fmus: dict | None = None):
     for src, dst in model.connection_pairs():
         d.connect(src, dst)
     return d, model
+
+
+def recorded_ports(diagram: Diagram, model) -> list[str]:
+    """The ports a run records: ``simulation.record`` (default every output port), then every column the
+    filter statistics read that is not in it (an exported filter FMU has no output echoing its nominal-command
+    input, so that input's signal is recorded by the input's address)."""
+    rec = model.simulation.record
+    ports = list(rec) if rec is not None else [f"{n}.{p.name}" for n, b in diagram.blocks.items() for p in b.outputs]
+    have = set(ports)
+    for name, cfg in model.blocks.items():
+        cols = cfg.filter_signals(name) or {}
+        for v in cols.values():
+            for c in [v] if isinstance(v, str) else v:
+                if c not in have:
+                    ports.append(c)
+                    have.add(c)
+    return ports
 
 
 def _finite_or_none(x):
@@ -77,7 +94,8 @@ def execute_run(spec: RunSpec, out_dir: Path, builtin_fmus: dict | None = None) 
     try:
         diagram, model = build_diagram(spec, builtin_fmus=builtin_fmus)
         sim_cfg = model.simulation
-        sim = Simulator(diagram, sim_cfg.h, method=sim_cfg.method, record=sim_cfg.record, workdir=work)
+        sim = Simulator(diagram, sim_cfg.h, method=sim_cfg.method, record=recorded_ports(diagram, model),
+                        workdir=work)
         try:
             result = sim.run(sim_cfg.stop_time, sim_cfg.start_time)
         except SimulationError as exc:
@@ -93,6 +111,7 @@ def execute_run(spec: RunSpec, out_dir: Path, builtin_fmus: dict | None = None) 
         write_results(result, run_dir)
         record["samples"] = int(len(result.time))
         if model is not None:
+            from testbed.blocks.fmu_block import FMUBlock
             from testbed.campaign.evaluate import filter_problems
 
             crit, filters = evaluate_run(model, result, spec.params)
@@ -109,6 +128,8 @@ def execute_run(spec: RunSpec, out_dir: Path, builtin_fmus: dict | None = None) 
                     filters[name]["engine"] = owner.engine
                     if getattr(owner, "engine_reason", ""):
                         filters[name]["engine_reason"] = owner.engine_reason
+                elif name in filters and isinstance(blk, FMUBlock):
+                    filters[name]["engine"] = f"fmu ({blk.path.name}, FMI {blk.fmi_version} {blk.kind.upper()})"
     if not record["message"]:
         record["status"] = "passed" if all(c["passed"] for c in record["criteria"] if c["applied"]) else "failed"
     record["timings"]["wall_s"] = time.perf_counter() - t_start

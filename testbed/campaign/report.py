@@ -243,7 +243,9 @@ def write_report(out_dir: str | Path, campaign=None) -> Path:
     if not info_path.is_file():
         raise ConfigurationError(f"{str(out_dir)!r} is not a campaign results folder (no campaign.json)")
     info = json.loads(info_path.read_text())
-    model = campaign.model if campaign is not None else CampaignFile.model_validate(info["source"])
+    base_dir = str(Path(info.get("file", ".")).resolve().parent)
+    model = campaign.model if campaign is not None else CampaignFile.model_validate(
+        info["source"], context={"base_dir": base_dir})
     records = []
     for r in info["runs"]:
         p = out_dir / "runs" / r["run_id"] / "run.json"

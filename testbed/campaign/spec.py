@@ -203,7 +203,7 @@ def load_campaign(path: str | Path, *, check_build: bool = True, overrides: dict
     if not _UNION_TAGS:
         _tags()
     try:
-        model = CampaignFile.model_validate(raw)
+        model = CampaignFile.model_validate(raw, context={"base_dir": str(path.parent.resolve())})
     except ValidationError as exc:
         raise CampaignValidationError(str(path), format_validation_error(exc)) from None
 
@@ -236,7 +236,7 @@ def load_campaign(path: str | Path, *, check_build: bool = True, overrides: dict
         try:
             for p, v in params.items():
                 _set_path(cfg, p, v)
-            CampaignFile.model_validate(cfg)
+            CampaignFile.model_validate(cfg, context={"base_dir": str(path.parent.resolve())})
         except ValidationError as exc:
             label = ", ".join(f"{k}={v!r}" for k, v in params.items())
             problems += [f"run {index} ({label}): {m}" for m in format_validation_error(exc)]
@@ -267,7 +267,7 @@ def load_campaign(path: str | Path, *, check_build: bool = True, overrides: dict
 
 def dry_build(campaign: Campaign) -> list[str]:
     """Build (but do not step) each run's diagram; return one message per failing run."""
-    from testbed.campaign.execute import build_diagram
+    from testbed.campaign.execute import build_diagram, recorded_ports
     from testbed.campaign.fmu_cache import builtin_fmus_for
 
     problems = []
@@ -284,7 +284,7 @@ def dry_build(campaign: Campaign) -> list[str]:
 
                 d, m = build_diagram(spec, builtin_fmus=builtin)
                 sim = m.simulation
-                Simulator(d, sim.h, method=sim.method, record=sim.record)  # rates, steps, recorded ports
+                Simulator(d, sim.h, method=sim.method, record=recorded_ports(d, m))  # rates, steps, recorded ports
                 if sim.method == "gauss-seidel":
                     d.port_order()
                 seen[key] = None

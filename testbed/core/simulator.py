@@ -68,7 +68,7 @@ class Simulator:
         Evaluation order at a communication point (see the module docstring).
     record : sequence of str, optional
         Ports to record as ``"block.port"``.  Default: every output port.
-        An input address records the signal that feeds it.
+        An input address records the signal that feeds it, in a column named by that input address.
     workdir : path, optional
         Directory for files the blocks write (JSBSim output, unpacked FMUs).
         A fresh temporary directory when omitted.
@@ -145,19 +145,23 @@ class Simulator:
 
     def _record_slots(self, record: Sequence[str] | None) -> list[int]:
         if record is None:
+            self.record_labels = list(self.columns)
             return list(range(self.n_outputs))
-        slots = []
+        slots, labels = [], []
         for addr in record:
             b, p = split_address(addr)
             blk = self.diagram.block(b)
             if p in blk._out_index:
                 slots.append(self.slot[(b, blk._out_index[p])])
             elif p in blk._in_index:
+                # an input's column keeps the input's address, whichever output feeds it
                 slots.append(self.in_slot[(b, blk._in_index[p])])
             else:
                 raise ConfigurationError(
                     f"cannot record {addr!r}: block {b!r} has no port {p!r}"
                 )
+            labels.append(f"{b}.{p}")
+        self.record_labels = labels
         return slots
 
     def _groups(self) -> list[tuple[str, str, tuple[int, ...]]]:
@@ -331,18 +335,18 @@ class Simulator:
                 raise NonFiniteValueError(f"output {p!r} is {v}", block=b, time=t)
 
     def _result(self, rows, t0, status, message) -> SimulationResult:
-        cols = [self.columns[i] if i < self.n_outputs else self._input_label(i) for i in self.record]
-        units = [self.units[i] if i < self.n_outputs else "" for i in self.record]
+        cols = self.record_labels
+        units = [self.units[i] if i < self.n_outputs else self._input_unit(i) for i in self.record]
         data = np.array(rows, dtype=float).reshape(len(rows), len(self.record))
         tt = t0 + self.h * np.arange(len(rows))
         return SimulationResult(tt, data, cols, units, status=status, message=message,
                                 info={"step_size": self.h, "method": self.method})
 
-    def _input_label(self, slot: int) -> str:
+    def _input_unit(self, slot: int) -> str:
         for (b, i), s in self.in_slot.items():
             if s == slot:
-                return f"{b}.{self.diagram.blocks[b].inputs[i].name}"
-        return f"slot{slot}"
+                return self.diagram.blocks[b].inputs[i].unit
+        return ""
 
     @staticmethod
     def _terminate(blocks: list[Block]) -> None:

@@ -146,14 +146,12 @@ def _policy(policy: str, penalty: float):
     return Slack(penalty) if policy == "slack" else ClipNominal()
 
 
-def _signals_of(name: str, model, cbf_names: list[str], fmu=False) -> dict:
-    out = {"status": f"{name}.status", "u_nom": [f"{name}.{u}_nom" for u in model.input_names],
-           "u": [f"{name}.{u}" for u in model.input_names], "h": [f"{name}.{b}.h" for b in cbf_names],
-           "solve_time": f"{name}.solve_time", "policy": f"{name}.policy"}
-    if fmu:  # the FMU has no echo of the nominal command (it would have the input's name): no deviation stats
-        out.pop("u_nom")
-        out.pop("u")
-    return out
+def _signals_of(name: str, model, cbf_names: list[str]) -> dict:
+    # "<u>_nom" is the Python block's echo output; on an FMU (no output may share the input's name) it is the
+    # input's address, which records the same signal
+    return {"status": f"{name}.status", "u_nom": [f"{name}.{u}_nom" for u in model.input_names],
+            "u": [f"{name}.{u}" for u in model.input_names], "h": [f"{name}.{b}.h" for b in cbf_names],
+            "solve_time": f"{name}.solve_time", "policy": f"{name}.policy"}
 
 
 _FMU_DOC = ("Run the filter as an FMU with the same ports: true exports this block's own filter (cached by its C "
@@ -249,7 +247,7 @@ class CBFFilterConfig(BlockConfigBase):
         return _build_filter_block(self, name, ctx)
 
     def filter_signals(self, name: str) -> dict:
-        return _signals_of(name, self.design(), [b.name for b in self.barriers], self.fmu is not False)
+        return _signals_of(name, self.design(), [b.name for b in self.barriers])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -291,12 +289,8 @@ class MissileAlphaHOCBFConfig(BlockConfigBase):
         return _build_filter_block(self, name, ctx)
 
     def filter_signals(self, name: str) -> dict:
-        out = {"status": f"{name}.status", "u_nom": [f"{name}.delta_nom"], "u": [f"{name}.delta"],
-               "h": [f"{name}.alpha_max.h"], "solve_time": f"{name}.solve_time", "policy": f"{name}.policy"}
-        if self.fmu is not False:
-            out.pop("u_nom")
-            out.pop("u")
-        return out
+        return {"status": f"{name}.status", "u_nom": [f"{name}.delta_nom"], "u": [f"{name}.delta"],
+                "h": [f"{name}.alpha_max.h"], "solve_time": f"{name}.solve_time", "policy": f"{name}.policy"}
 
 
 def _controller(name, kw, ctx):

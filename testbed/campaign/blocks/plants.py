@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+import os
+from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, PrivateAttr, ValidationInfo, model_validator
 
 from testbed.campaign.blocks.base import BlockConfigBase, BuildContext, register
 from testbed.core.errors import ConfigurationError
@@ -51,6 +54,24 @@ class JSBSimConfig(BlockConfigBase):
         return JSBSimBlock(name, self.aircraft, **kw)
 
 
+@functools.lru_cache(maxsize=64)
+def _model_description_cached(path: str, mtime: float):
+    from fmpy import read_model_description
+
+    try:
+        return read_model_description(path)
+    except Exception:  # noqa: BLE001 - any unreadable FMU: the block's build says what is wrong with it
+        return None
+
+
+def _model_description(path: str):
+    try:
+        mtime = os.stat(path).st_mtime
+    except OSError:
+        return None
+    return _model_description_cached(path, mtime)
+
+
 @register
 class FMUConfig(BlockConfigBase):
     """An FMU (FMI 2.0 or 3.0, Co-Simulation or Model Exchange)."""
@@ -66,6 +87,7 @@ class FMUConfig(BlockConfigBase):
                                                         "outputs).")
     start_values: dict[str, float | int | bool | str] = Field(default_factory=dict,
                                                               description="Parameter and start values by name.")
+    _base_dir: str | None = PrivateAttr(None)
 
     def builtin(self) -> tuple[str, int, str] | None:
         if self.path.startswith("builtin:"):
@@ -85,6 +107,28 @@ class FMUConfig(BlockConfigBase):
             path = ctx.resolve(self.path)
         return FMUBlock(name, path, inputs=self.inputs, outputs=self.outputs, start_values=self.start_values,
                         kind=self.interface, step_size=self.step_size)
+
+    @model_validator(mode="after")
+    def _remember_base_dir(self, info: ValidationInfo):
+        # relative paths resolve against the campaign file's folder, which only the caller knows
+        self._base_dir = (info.context or {}).get("base_dir")
+        return self
+
+    def filter_signals(self, name: str) -> dict | None:
+        """An exported safety filter (``testbed export-filter``) keeps its statistics in summary.csv."""
+        if self.builtin() is not None:
+            return None
+        p = Path(self.path).expanduser()
+        if not p.is_absolute():
+            if self._base_dir is None:
+                return None
+            p = Path(self._base_dir) / p
+        md = _model_description(str(p))
+        if md is None:
+            return None  # a missing or unreadable FMU is reported when the block is built
+        from testbed.blocks.fmu_block import exported_filter_signals
+
+        return exported_filter_signals(md, name, self.inputs, self.outputs)
 
 
 @register
