@@ -146,3 +146,15 @@ def test_compiled_filter_gives_identical_signals_on_both_paths(request):
     for key in ("u", "B", "V", "delta", "status", "policy", "p", "v", "z"):
         np.testing.assert_array_equal(fast[key], slow[key], err_msg=key)
     assert fast["counts"] == slow["counts"] and fast["counts"]["active"] > 0
+
+
+@pytest.mark.parametrize("fast", [True, False], ids=["fastcall", "ctypes"])
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_model_exchange_error_names_the_fmi_call_on_both_paths(plant_fmus, fmi, fast, request):
+    if not fast:
+        request.getfixturevalue("ctypes_path")
+    blk = FMUBlock("m", plant_fmus[("missile", fmi, "me")], start_values={"V": 0.0, "delta_cmd": 0.01})
+    with pytest.raises(SimulationError) as e:
+        Simulator(Diagram([blk]), 1e-3).run(0.01)
+    name = "fmi2GetDerivatives" if fmi == 2 else "fmi3GetContinuousStateDerivatives"
+    assert f"{name} returned Error" in str(e.value) and "non-finite" in str(e.value)

@@ -288,7 +288,8 @@ class FMUBlock(Block):
             set_time(t)
             set_x(x)
             step(t, h)
-        self._step = me_step
+        # the same step in C when the step-loop extension is available (one call instead of fourteen)
+        self._step = inst.me_rk4(x) or me_step
 
     # -- FMU state ---------------------------------------------------------
     def get_state(self):

@@ -53,6 +53,7 @@ class FmiInstance:
     F_SET_TIME = F_SET_X = F_GET_X = F_GET_DX = F_COMPLETED = ""
     F_ENTER_CT = F_GET_STATE = F_SET_STATE = F_FREE_STATE = F_TERMINATE = ""
     BOOL: type = bool
+    FMI_MAJOR: int = 0
 
     def _open(self, archive, kind: str, instance_name: str, cs_class, me_class) -> None:
         from testbed.core.errors import ConfigurationError
@@ -175,6 +176,32 @@ class FmiInstance:
                                    "fixed-step ME integrator)", 3, log)
         return (set_time, lambda x: get_x_raw(x, n), lambda x: set_x_raw(x, n),
                 lambda dx: get_dx_raw(dx, n), completed)
+
+    def me_rk4(self, x):
+        """``step(t, h)``: one RK4 step of the states in ``x`` (ctypes array of n doubles), or None.
+
+        The same arithmetic as the Python integrator of
+        :class:`~testbed.blocks.fmu_block.FMUBlock`, in the step-loop
+        extension; None when the extension is not available.
+        """
+        from ctypes import addressof, cast
+
+        from testbed.native import fastcall
+
+        ext = fastcall.load()
+        if ext is None:
+            return None
+        names = (self.F_SET_TIME, self.F_SET_X, self.F_GET_DX, self.F_COMPLETED)
+        fns = tuple(cast(self._raw(nm)[0], c_void_p).value for nm in names)
+        log = self.log
+
+        def on_error(status: int, which: float) -> None:
+            name = names[int(which)]
+            if status == -3:
+                raise FmiCallError(f"{name} (event or termination requested: events are not supported by the "
+                                   "fixed-step ME integrator)", 3, log)
+            raise FmiCallError(name, status, log)
+        return ext.Rk4(self.FMI_MAJOR, fns, self.c or 0, addressof(x), len(x), on_error, (self, x))
 
     def enter_continuous_time_mode(self) -> None:
         self._check(self.F_ENTER_CT, self._f[self.F_ENTER_CT](self.c))

@@ -17,6 +17,7 @@ class Fmi2Instance(FmiInstance):
     F_GET_STATE, F_SET_STATE, F_FREE_STATE = "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate"
     F_TERMINATE = "fmi2Terminate"
     BOOL = c_int
+    FMI_MAJOR = 2
 
     def __init__(self, archive, kind: str, instance_name: str) -> None:
         from fmpy.fmi2 import FMU2Model, FMU2Slave
@@ -81,7 +82,7 @@ class Fmi2Instance(FmiInstance):
         fast = self._fast("fmi2SetReal")
         if fast is not None:
             ext, fn, comp, on_error = fast
-            return ext.RealSetter(2, fn, comp, list(vrs), on_error, self)
+            return ext.RealSetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi2SetReal"), self.log, c_size_t(n)
@@ -97,7 +98,7 @@ class Fmi2Instance(FmiInstance):
         fast = self._fast("fmi2GetReal")
         if fast is not None:
             ext, fn, comp, on_error = fast
-            return ext.RealGetter(2, fn, comp, list(vrs), on_error, self)
+            return ext.RealGetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi2GetReal"), self.log, c_size_t(n)
@@ -113,7 +114,7 @@ class Fmi2Instance(FmiInstance):
         fast = self._fast("fmi2DoStep")
         if fast is not None:
             ext, fn, comp, on_error = fast
-            return ext.Stepper(2, fn, comp, on_error, self)
+            return ext.Stepper(self.FMI_MAJOR, fn, comp, on_error, self)
         (fn, c), log, true = self._raw("fmi2DoStep"), self.log, c_int(1)
 
         def do_step(t, h):

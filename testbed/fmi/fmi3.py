@@ -24,6 +24,7 @@ class Fmi3Instance(FmiInstance):
     F_GET_STATE, F_SET_STATE, F_FREE_STATE = "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState"
     F_TERMINATE = "fmi3Terminate"
     BOOL = c_bool
+    FMI_MAJOR = 3
 
     def __init__(self, archive, kind: str, instance_name: str) -> None:
         from fmpy.fmi3 import FMU3Model, FMU3Slave
@@ -64,7 +65,7 @@ class Fmi3Instance(FmiInstance):
         fast = self._fast("fmi3SetFloat64")
         if fast is not None:
             ext, fn, comp, on_error = fast
-            return ext.RealSetter(3, fn, comp, list(vrs), on_error, self)
+            return ext.RealSetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi3SetFloat64"), self.log, c_size_t(n)
@@ -80,7 +81,7 @@ class Fmi3Instance(FmiInstance):
         fast = self._fast("fmi3GetFloat64")
         if fast is not None:
             ext, fn, comp, on_error = fast
-            return ext.RealGetter(3, fn, comp, list(vrs), on_error, self)
+            return ext.RealGetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi3GetFloat64"), self.log, c_size_t(n)
@@ -96,7 +97,7 @@ class Fmi3Instance(FmiInstance):
         fast = self._fast("fmi3DoStep")
         if fast is not None:
             ext, fn, comp, on_error = fast
-            return ext.Stepper(3, fn, comp, on_error, self)
+            return ext.Stepper(self.FMI_MAJOR, fn, comp, on_error, self)
         (fn, c), log, true = self._raw("fmi3DoStep"), self.log, c_bool(True)
         ev, term, early, last = c_bool(), c_bool(), c_bool(), c_double()
         refs = (byref(ev), byref(term), byref(early), byref(last))

@@ -42,7 +42,8 @@ def _build() -> ModuleType:
     src = resources.files("testbed.native").joinpath("csrc/fastcall.c").read_text()
     suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
     # the interpreter's version and ABI are part of the build key through the flags
-    flags = [f"-I{include}", f"-DTB_PY_ABI={sys.implementation.cache_tag}"]
+    # no fused multiply-add: the RK4 arithmetic must equal the ctypes path's bit for bit
+    flags = [f"-I{include}", f"-DTB_PY_ABI={sys.implementation.cache_tag}", "-ffp-contract=off"]
     path = compile_shared(src, subdir="native", filename=_MODULE + suffix, source_name="fastcall.c", flags=flags,
                           purpose="the step-loop extension")
     spec = importlib.util.spec_from_file_location(_MODULE, path)

@@ -9,11 +9,15 @@ campaign (so the warm start and the active fraction are those of a simulation).
 Figures (medians over every step, microseconds; each call timed alone with ``perf_counter_ns``, the
 timer's own cost, ``timer_us``, included):
 
-* ``fmu_filter_step_us``: one co-simulation step of the exported F-16 filter through fmpy's loaded
-  library with the prepared accessors of :mod:`testbed.fmi` (what :class:`~testbed.blocks.fmu_block.FMUBlock`
-  pays): ``fmi2SetReal`` of the inputs, ``fmi2DoStep``, ``fmi2GetReal`` of every output;
+* ``fmu_filter_step_us``: one co-simulation step of the exported F-16 filter, loaded and instantiated by
+  fmpy, through the prepared accessors of :mod:`testbed.fmi` (what :class:`~testbed.blocks.fmu_block.FMUBlock`
+  pays): ``fmi2SetReal`` of the inputs, ``fmi2DoStep``, ``fmi2GetReal`` of every output, each one call of the
+  step-loop extension (:mod:`testbed.native.fastcall`);
+* ``fmu_filter_step_ctypes_us``: the same accessors on their ctypes path (``TESTBED_FASTCALL=0``);
 * ``fmu_filter_step_raw_us``: the same three calls on the same instance through raw entry points
   (``ctypes.PyDLL``, no ``argtypes``, arguments converted once): the floor of any ctypes master;
+* ``fmpy_slave_step_us``: the same three calls through fmpy's own ``FMU2Slave.setReal`` / ``doStep`` /
+  ``getReal`` (ctypes arrays built on every call): what a script written against fmpy's API pays;
 * ``c_filter_call_us``: one call of the same compiled step, ``tb_filter_step``, in this process without
   FMI and without Python in the loop (a C loop over the recorded inputs in a library built from the
   same generated source, each call timed with ``clock_gettime``);
@@ -31,6 +35,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -119,6 +124,33 @@ def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
         return get_out()
 
     out["fmu_filter_step_us"] = _median_us(fmu_step, inputs)
+
+    from testbed.native import fastcall
+
+    os.environ["TESTBED_FASTCALL"] = "0"
+    fastcall.reset()
+    try:
+        set_c, get_c, step_c = inst.float_setter(in_vr), inst.float_getter(out_vr), inst.stepper()
+    finally:
+        del os.environ["TESTBED_FASTCALL"]
+        fastcall.reset()
+
+    def ctypes_step(v):
+        set_c(v)
+        step_c(clock[0], h)
+        clock[0] += h
+        return get_c()
+
+    out["fmu_filter_step_ctypes_us"] = _median_us(ctypes_step, inputs)
+    slave = inst.fmu  # fmpy's FMU2Slave of the same instance
+
+    def fmpy_step(v):
+        slave.setReal(in_vr, v)
+        slave.doStep(clock[0], h)
+        clock[0] += h
+        return slave.getReal(out_vr)
+
+    out["fmpy_slave_step_us"] = _median_us(fmpy_step, inputs)
 
     # raw entry points of the same loaded library and instance
     lib = ctypes.PyDLL(str(next((tmp / "unz" / "binaries").rglob("*.so"))))
@@ -211,6 +243,9 @@ def run() -> dict:
         m_inputs = _recorded_inputs(mis, "cbf", 2, 3.0)
         (tmp / "missile").mkdir()
         res.update({f"missile_{k}": v for k, v in _measure(mfilt, m_inputs, tmp / "missile", 0.002).items()})
+    from testbed.native import fastcall
+
+    res["step_loop_calls"] = fastcall.status()
     res["targets"] = {"fmu_filter_step_us": 3.0, "c_filter_call_us": 1.0}
     res["meets"] = {k: res[k] <= v for k, v in res["targets"].items()}
     return res

@@ -11,6 +11,7 @@
  *   RealSetter(sig, fn, comp, vrs, on_error, keep)   obj(values)     -> None
  *   RealGetter(sig, fn, comp, vrs, on_error, keep)   obj(*ignored)   -> tuple of float
  *   Stepper(sig, fn, comp, on_error, keep)           obj(t, h)       -> None
+ *   Rk4(sig, fns, comp, x, n, on_error, keep)        obj(t, h)       -> None  (Model Exchange)
  *   IoCall(fn, io, n_io, n_in, out_off, n_out, keep) obj(values)     -> list of float
  *                                                    obj()           -> int (fn's return)
  *
@@ -269,6 +270,147 @@ ACCESSOR_TYPE(RealSetter, "Prepared fmi2SetReal / fmi3SetFloat64: obj(values).",
 ACCESSOR_TYPE(RealGetter, "Prepared fmi2GetReal / fmi3GetFloat64: obj() -> tuple.", accessor_init_rw, getter_call)
 ACCESSOR_TYPE(Stepper, "Prepared fmi2DoStep / fmi3DoStep: obj(t, h).", stepper_init, stepper_call)
 
+/* ---- Model Exchange: one classical RK4 step, inputs held ------------------ */
+
+typedef int (*settime_t)(void *, double);
+typedef int (*setx_t)(void *, const double *, size_t);
+typedef int (*getdx_t)(void *, double *, size_t);
+typedef int (*done2_t)(void *, int, int *, int *);
+typedef int (*done3_t)(void *, bool, bool *, bool *);
+
+typedef struct {
+    PyObject_HEAD
+    vectorcallfunc vectorcall;
+    int sig;
+    settime_t set_time;
+    setx_t set_x;
+    getdx_t get_dx;
+    void *completed;
+    void *comp;
+    double *x;   /* the block's state buffer: set_state/get_state see the same values */
+    Py_ssize_t n;
+    double *work; /* xs, k1..k4 */
+    PyObject *on_error;
+    PyObject *keep;
+} Rk4;
+
+static void rk4_dealloc(Rk4 *self) {
+    PyMem_Free(self->work);
+    Py_XDECREF(self->on_error);
+    Py_XDECREF(self->keep);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* on_error(status, k): k names the call (0 SetTime, 1 SetContinuousStates, 2 GetDerivatives,
+   3 CompletedIntegratorStep); status -3: the FMU asked for event mode or termination */
+#define RK4_CALL(expr, k) do { int s_ = (expr); if (s_ > 1) return fail(self->on_error, s_, (k)); } while (0)
+
+static PyObject *rk4_call(PyObject *obj, PyObject *const *args, size_t nargsf, PyObject *kwnames) {
+    Rk4 *self = (Rk4 *)obj;
+    if (PyVectorcall_NARGS(nargsf) != 2 || kwnames != NULL) {
+        PyErr_SetString(PyExc_TypeError, "the RK4 step takes (t, h)");
+        return NULL;
+    }
+    double t = PyFloat_AsDouble(args[0]), h;
+    if (t == -1.0 && PyErr_Occurred()) return NULL;
+    h = PyFloat_AsDouble(args[1]);
+    if (h == -1.0 && PyErr_Occurred()) return NULL;
+    const Py_ssize_t n = self->n;
+    const size_t nn = (size_t)n;
+    double *x = self->x, *xs = self->work, *k1 = xs + n, *k2 = k1 + n, *k3 = k2 + n, *k4 = k3 + n;
+    void *c = self->comp;
+    Py_ssize_t i;
+    /* the inputs may have changed since the last step; (x, t) was last set here */
+    RK4_CALL(self->set_time(c, t), 0);
+    RK4_CALL(self->set_x(c, x, nn), 1);
+    RK4_CALL(self->get_dx(c, k1, nn), 2);
+    for (i = 0; i < n; ++i) xs[i] = x[i] + 0.5 * h * k1[i];
+    RK4_CALL(self->set_time(c, t + 0.5 * h), 0);
+    RK4_CALL(self->set_x(c, xs, nn), 1);
+    RK4_CALL(self->get_dx(c, k2, nn), 2);
+    for (i = 0; i < n; ++i) xs[i] = x[i] + 0.5 * h * k2[i];
+    RK4_CALL(self->set_x(c, xs, nn), 1);
+    RK4_CALL(self->get_dx(c, k3, nn), 2);
+    for (i = 0; i < n; ++i) xs[i] = x[i] + h * k3[i];
+    RK4_CALL(self->set_time(c, t + h), 0);
+    RK4_CALL(self->set_x(c, xs, nn), 1);
+    RK4_CALL(self->get_dx(c, k4, nn), 2);
+    for (i = 0; i < n; ++i) x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    RK4_CALL(self->set_x(c, x, nn), 1);
+    if (self->sig == 2) {
+        int event = 0, terminate = 0;
+        RK4_CALL(((done2_t)self->completed)(c, 1, &event, &terminate), 3);
+        if (event || terminate) return fail(self->on_error, -3, 3);
+    } else {
+        bool event = false, terminate = false;
+        RK4_CALL(((done3_t)self->completed)(c, true, &event, &terminate), 3);
+        if (event || terminate) return fail(self->on_error, -3, 3);
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *rk4_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
+    (void)args; (void)kw;
+    Rk4 *self = (Rk4 *)type->tp_alloc(type, 0);
+    if (self != NULL) self->vectorcall = rk4_call;
+    return (PyObject *)self;
+}
+
+static int rk4_init(Rk4 *self, PyObject *args, PyObject *kw) {
+    PyObject *fns, *comp, *x, *on_error, *keep;
+    (void)kw;
+    if (!PyArg_ParseTuple(args, "iOOOnOO", &self->sig, &fns, &comp, &x, &self->n, &on_error, &keep)) return -1;
+    if (self->sig != 2 && self->sig != 3) {
+        PyErr_Format(PyExc_ValueError, "sig must be 2 (FMI 2.0) or 3 (FMI 3.0), got %d", self->sig);
+        return -1;
+    }
+    if (!PyTuple_Check(fns) || PyTuple_GET_SIZE(fns) != 4) {
+        PyErr_SetString(PyExc_TypeError, "fns must be a tuple (set_time, set_x, get_dx, completed) of addresses");
+        return -1;
+    }
+    if (self->n < 1) {
+        PyErr_SetString(PyExc_ValueError, "an RK4 step needs at least one state");
+        return -1;
+    }
+    void *f[4];
+    for (int i = 0; i < 4; ++i)
+        if ((f[i] = address(PyTuple_GET_ITEM(fns, i), "a function")) == NULL) return -1;
+    self->set_time = (settime_t)f[0];
+    self->set_x = (setx_t)f[1];
+    self->get_dx = (getdx_t)f[2];
+    self->completed = f[3];
+    self->comp = PyLong_AsVoidPtr(comp);
+    if (PyErr_Occurred()) return -1;
+    if ((self->x = (double *)address(x, "x")) == NULL) return -1;
+    if (!PyCallable_Check(on_error)) {
+        PyErr_SetString(PyExc_TypeError, "on_error must be callable");
+        return -1;
+    }
+    PyMem_Free(self->work);
+    if ((self->work = PyMem_Calloc((size_t)(5 * self->n), sizeof(double))) == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    Py_INCREF(on_error);
+    Py_XSETREF(self->on_error, on_error);
+    Py_INCREF(keep);
+    Py_XSETREF(self->keep, keep);
+    return 0;
+}
+
+static PyTypeObject Rk4_Type = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "testbed_fastcall.Rk4",
+    .tp_basicsize = sizeof(Rk4),
+    .tp_dealloc = (destructor)rk4_dealloc,
+    .tp_vectorcall_offset = offsetof(Rk4, vectorcall),
+    .tp_call = PyVectorcall_Call,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_VECTORCALL,
+    .tp_doc = "One classical RK4 step of a Model Exchange FMU with its inputs held: obj(t, h).",
+    .tp_init = (initproc)rk4_init,
+    .tp_new = rk4_new,
+};
+
 /* ---- one call of a generated step on its io buffer ------------------------ */
 
 static void io_dealloc(IoCall *self) {
@@ -333,11 +475,11 @@ static struct PyModuleDef module = {
 };
 
 PyMODINIT_FUNC PyInit_testbed_fastcall(void) {
-    PyTypeObject *types[] = {&RealSetter_Type, &RealGetter_Type, &Stepper_Type, &IoCall_Type};
-    const char *names[] = {"RealSetter", "RealGetter", "Stepper", "IoCall"};
+    PyTypeObject *types[] = {&RealSetter_Type, &RealGetter_Type, &Stepper_Type, &Rk4_Type, &IoCall_Type};
+    const char *names[] = {"RealSetter", "RealGetter", "Stepper", "Rk4", "IoCall"};
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
-    for (int i = 0; i < 4; ++i) {
+    for (int i = 0; i < 5; ++i) {
         if (PyType_Ready(types[i]) < 0 || PyModule_AddObjectRef(m, names[i], (PyObject *)types[i]) < 0) {
             Py_DECREF(m);
             return NULL;
