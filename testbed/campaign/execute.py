@@ -27,9 +27,10 @@ def versions() -> dict[str, str]:
     import jsbsim
 
     import testbed
+    from testbed.native import fastcall
 
     return {"testbed": testbed.__version__, "jsbsim": jsbsim.__version__, "fmpy": fmpy.__version__,
-            "python": platform.python_version()}
+            "python": platform.python_version(), "step_loop_calls": fastcall.status()}
 
 
 def build_diagram(spec: RunSpec, model=None, builtin_fmus: dict | None = None):
