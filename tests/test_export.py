@@ -139,6 +139,13 @@ def test_output_dependencies_are_declared(fmus):
     params = [v.name for v in md.modelVariables if v.causality == "parameter"]
     assert params == ["B.gamma", "B.h_offset", "V.rate", "weight.u", "V.penalty", "u_min", "u_max", "slack_penalty"]
     assert all(v.variability == "tunable" for v in md.modelVariables if v.causality == "parameter")
+    # a user of another FMI tool reads the codes from the model description
+    descr = {v.name: v.description or "" for v in md.modelVariables if v.causality == "output"}
+    assert "2 infeasible" in descr["status"] and "3 solver failure" in descr["status"]
+    assert "2 clipped nominal (the fallback)" in descr["policy"]
+    assert descr["u"].startswith("filtered command") and "barrier value" in descr["B.h"]
+    assert "CLF slack of V" == descr["V.delta"] and "QP row B" in descr["B.margin"]
+    assert all(descr.values())
 
 
 def test_ports_match_the_python_block(fmus, tmp_path):

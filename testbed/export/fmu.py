@@ -32,7 +32,8 @@ Variables, in value-reference order (``csrc/filter_core.c``):
   powers) except the echo of the nominal command (its name is the input's).
 
 Statuses (``status``): 0 inactive, 1 active, 2 infeasible, 3 solver failure;
-``policy``: 0 none, 1 slack, 2 clipped nominal (the fallback).  Output
+``policy``: 0 none, 1 slack, 2 clipped nominal (the fallback).  Every variable
+carries a description saying this in the model description.  Output
 dependencies are declared from the casadi sparsity (filtered command and QP
 signals: every input; a barrier value: the states it involves; so masters
 see direct feedthrough exactly where it is).
@@ -40,6 +41,7 @@ see direct feedthrough exactly where it is).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -155,10 +157,38 @@ def _variables(tf: SafetyFilter, fmi_version: int) -> tuple[list[FMUVar], list[i
         if j in skip:
             continue
         idx.append(j)
-        out.append(FMUVar(name, vr, "output", "continuous", "calculated", unit, None, "filter output",
+        out.append(FMUVar(name, vr, "output", "continuous", "calculated", unit, None, _output_description(tf, j),
                           deps=tuple(deps[j]), init_deps=tun_deps[j]))
         vr += 1
     return out, idx
+
+
+_FIXED_OUTPUTS = {
+    "status": "0 inactive (u = u_nom), 1 active (the QP changed u), 2 infeasible, 3 solver failure; on 2 and 3 "
+              "the command is the policy's (see policy)",
+    "active_set": "bit mask of the active QP rows (bit i: row i)",
+    "n_active": "number of active QP rows",
+    "policy": "what was applied on infeasibility: 0 none (the QP solution), 1 slack (relaxed CBF rows), "
+              "2 clipped nominal (the fallback)",
+    "solve_time": "wall-clock time of the step",
+    "slack": "largest CBF-row violation of the applied command (0 when every row holds)",
+}
+
+
+def _output_description(tf: SafetyFilter, j: int) -> str:
+    name, m, ix = tf.output_names[j], tf.model.m, tf.idx
+    if j < m:
+        return f"filtered command (nominal: input {name}_nom)"
+    if ix["delta"] <= j < ix["status"]:
+        return "CLF slack of " + name.removesuffix(".delta")
+    for key, text in _FIXED_OUTPUTS.items():
+        if j == ix[key]:
+            return text
+    if ix["logs"] <= j < ix["margins"]:
+        return ("barrier value (>= 0: inside the safe set)" if name.endswith(".h") else "logged barrier quantity")
+    if ix["margins"] <= j < ix["power"]:
+        return f"margin a.u - b of QP row {name.removesuffix('.margin')} (>= 0: the row holds)"
+    return "injected power of an energy barrier"
 
 
 def _tunable_dependencies(tf: SafetyFilter) -> dict[int, tuple[int, ...]]:
@@ -375,18 +405,28 @@ def export_fmu(filt: SafetyFilter, out: str | Path, *, fmi_version: int = 2, ste
                           tf.backend.name, {"token": token, "n_theta": len(tf.tunable_names)})
 
 
+@functools.cache
+def _exporter_fingerprint() -> str:
+    from testbed.fmi import packaging
+
+    files = [Path(__file__), Path(__file__).parent / "csrc" / "filter_core.c", Path(packaging.__file__)]
+    return hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()
+
+
 def cached_fmu(filt: SafetyFilter, *, fmi_version: int = 2, step_size: float = 0.01) -> Path:
     """The FMU of ``filt``, exported once into the cache (``$TESTBED_CACHE/filter-fmus/``) and reused.
 
     The key hashes the generated C source, the model description's inputs, parameters and outputs,
-    the FMI version and the testbed version, so an edited filter is exported again and an unchanged
-    one is not.  Used by the filter kinds' ``fmu = true`` (run a campaign's filter as its FMU).
+    the FMI version, the testbed version and the exporter's own sources, so an edited filter (or
+    exporter) is exported again and an unchanged one is not.  Used by the filter kinds'
+    ``fmu = true`` (run a campaign's filter as its FMU).
     """
     from testbed.filters.codegen import cache_dir
 
     tf = tunable_filter(filt, compiled=False)
     key = "|".join([tf.c_source_text(), ",".join(tf.input_names), ",".join(tf.tunable_names),
-                    ",".join(tf.output_names), str(fmi_version), repr(step_size), __version__])
+                    ",".join(tf.output_names), str(fmi_version), repr(step_size), __version__,
+                    _exporter_fingerprint()])
     digest = hashlib.sha256(key.encode()).hexdigest()[:20]
     target = cache_dir().parent / "filter-fmus" / f"{model_identifier(filt.name)}_{digest}.fmu"
     if not target.is_file():
