@@ -363,3 +363,54 @@ def test_fmu_state_round_trip(fmus, tmp_path):
     inst.free_state(state)
     inst.terminate()
     inst.free()
+
+
+# -- a time-varying limit is an input -----------------------------------------------------------------------------
+_WALL = {
+    "connections": ["push.y -> cbf.a_nom", "cbf.a -> plant.ux", "plant.x -> cbf.x", "plant.vx -> cbf.v",
+                    "limit.y -> cbf.x_max"],
+    "campaign": {"name": "moving_wall"},
+    "simulation": {"stop_time": 10.0, "step_size": 0.01},
+    "blocks": {
+        "plant": {"kind": "fmu", "path": "builtin:point_mass", "start_values": {"k": 0.0, "b": 0.0, "state.x": 0.0}},
+        "push": {"kind": "constant", "value": 1.0, "unit": "N"},
+        # the wall closes in at 0.2 m/s from 3 m to 2 m between t = 1 s and t = 6 s
+        "limit": {"kind": "ramp", "start": 1.0, "slope": -0.2, "offset": 3.0, "end": 6.0, "unit": "m"},
+        "cbf": {"kind": "cbf_filter", "model": "linear",
+                "model_options": {"A": [[0, 1], [0, 0]], "B": [[0], [1]], "state_names": ["x", "v"],
+                                  "input_names": ["a"], "u_min": [-2.0], "u_max": [2.0],
+                                  "state_units": ["m", "m/s"], "input_units": ["N"]},
+                "measured": {"x_max": 3.0},
+                "barriers": [{"name": "wall", "h": "x_max - x", "alpha": [2.0, 3.0]}]},
+    },
+    "criteria": [{"name": "behind_wall", "kind": "min", "signal": "cbf.wall.h", "limit": -0.2}],
+    "sweep": {"grid": {"cbf.fmu": [False, True]}},
+}
+
+
+def test_a_measured_limit_is_an_fmu_input_and_tracks_the_python_filter(tmp_path):
+    from fmpy import read_model_description
+
+    path = tmp_path / "wall.json"
+    path.write_text(json.dumps(_WALL))
+    ex = export_filter(path, tmp_path / "wall.fmu", fmi_version=3)
+    md = read_model_description(str(ex.path))
+    by = {v.name: v for v in md.modelVariables}
+    assert by["x_max"].causality == "input" and float(by["x_max"].start) == 3.0
+    deps = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md.outputs}
+    assert "x_max" in deps["a"] and deps["wall.h"] == ["x", "x_max"]
+
+    res = run_campaign(path, tmp_path / "out", workers=1, report=False)
+    recs = {r["params"]["cbf.fmu"]: r for r in res.records}
+    assert all(r["status"] == "passed" for r in recs.values()), [r["message"] for r in recs.values()]
+    py, fm = (SimulationResult.from_csv(tmp_path / "out" / "runs" / recs[k]["run_id"] / "timeseries.csv")
+              for k in (False, True))
+    np.testing.assert_allclose(fm["cbf.a"], py["cbf.a"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(fm["cbf.status"], py["cbf.status"])
+    # the filter treats x_max as constant over a step (x_max' = 0 in the Lie derivatives), so behind a wall
+    # closing at c it lags like the HOCBF chain h'' + (g1 + g2) h' + g1 g2 h = 0 driven by c: h -> -c (1/g1 + 1/g2)
+    stats = recs[True]["filters"]["cbf"]
+    assert stats["min_h"] == pytest.approx(-0.2 * (1 / 2.0 + 1 / 3.0), rel=0.03)
+    assert stats == {**recs[False]["filters"]["cbf"], "engine": stats["engine"], "solve_time_p50":
+                     stats["solve_time_p50"], "solve_time_p99": stats["solve_time_p99"]}
+    assert stats["fraction_active"] > 0.5 and py["plant.x"][-1] == pytest.approx(2.0, abs=1e-3)

@@ -6,7 +6,11 @@ Filter kinds (listed under "safety filters" by ``testbed list``):
   (:class:`testbed.filters.SafetyFilterBlock`) on a named design model,
   with barriers written as expressions, e.g.
   ``h = "z - Th * v - (v0 - v)**2 / (2 * cd * g)"``
-  (grammar: :mod:`testbed.barriers.expr`);
+  (grammar: :mod:`testbed.barriers.expr`); ``measured = {x_max = 3.0}``
+  adds a measured quantity (a time-varying limit) as an input port that the
+  expressions can use; like the design model's own measured parameters it is
+  constant for the Lie derivatives, so a limit moving at rate ``c`` costs a
+  lag of about ``c (1/gamma_1 + 1/gamma_2)`` for a linear HOCBF chain;
 * ``missile_alpha_hocbf``: the angle-of-attack HOCBF of the missile case
   (:func:`testbed.examples.missile.alpha_filter`), with the two class-K
   gains as plain fields so that a sweep can vary them.
@@ -188,6 +192,11 @@ class CBFFilterConfig(BlockConfigBase):
     model_options: dict = Field(default_factory=dict, description="Keyword arguments of the design model, e.g. "
                                                                   "{with_position = true, bounds = false}.")
     constants: dict[str, float] = Field(default_factory=dict, description="Named numbers usable in h and V.")
+    measured: dict[str, float] = Field(
+        default_factory=dict,
+        description="Measured quantities usable in h and V that become input ports of the filter (a time-varying "
+                    "limit, a scheduled margin), treated as constant over a step; the value is the port's default "
+                    "when unconnected. On an exported FMU they are inputs.")
     barriers: list[BarrierSpec] = Field(default_factory=list, description="Safety constraints.")
     clf: list[CLFSpec] = Field(default_factory=list, description="CLF rows with slack (CLF-CBF-QP).")
     weight: float | list[float] | list[list[float]] = Field(
@@ -211,10 +220,21 @@ class CBFFilterConfig(BlockConfigBase):
         names = [b.name for b in self.barriers] + [c.name for c in self.clf]
         if len(set(names)) != len(names):
             raise ValueError(f"barrier and clf names must be unique, got {names}")
+        bad = [m for m in self.measured if not m.isidentifier()]
+        if bad:
+            raise ValueError(f"measured names must be identifiers (they appear in h and V), got {bad}")
         return self
 
     def design(self):
-        return design_model(self.model, self.model_options)
+        model = design_model(self.model, self.model_options)
+        if not self.measured:
+            return model
+        taken = set(model.state_names) | set(model.param_names) | set(model.input_names) | set(self.constants)
+        clash = sorted(taken & set(self.measured))
+        if clash:
+            raise ConfigurationError(f"measured names {clash} are already states, parameters, inputs or constants "
+                                     f"of design model {self.model!r}")
+        return model.with_parameters(list(self.measured), list(self.measured.values()), tunable=False)
 
     def make_filter(self, name: str):
         """The :class:`~testbed.filters.SafetyFilter` of this config."""
