@@ -22,7 +22,8 @@ own beyond the warm-start memory of the active-set solver.
 
 A filter step runs once per new set of inputs (a dirty flag set by the
 setters), so reading several output groups at one instant costs one solve.
-On the C engine the step is one ctypes call on the block's own buffer.
+On the C engine the step is one C call on the block's own buffer (through the step-loop
+extension, :mod:`testbed.native.fastcall`, or ctypes without it).
 Outcomes are counted per simulation step in :meth:`do_step` (:attr:`counts`).
 """
 

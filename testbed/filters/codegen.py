@@ -1,4 +1,4 @@
-"""Code generation of a whole filter step to C, compiled once and called through ctypes.
+"""Code generation of a whole filter step to C, compiled once and called as one C call per step.
 
 Calling a casadi Function from Python costs about 35 us, more than the whole
 budget of a filter step.  So the per-step path never calls casadi from
@@ -12,7 +12,7 @@ SHA-256 of the source:
 * ``$TESTBED_CACHE/filters/<hash>/libtbfilter.so`` when ``TESTBED_CACHE`` is
   set, else ``~/.cache/testbed/filters/<hash>/``.
 
-A step is then ONE ctypes call on one preallocated double buffer (inputs,
+A step is then ONE C call on one preallocated double buffer (inputs,
 outputs, the warm-start memory, the tunable parameters and the QP data
 ``tb_filter_prepare`` derives from them: the cost factor ``D``, the bound
 rows, the bounds), without argument conversion.  The library has no global

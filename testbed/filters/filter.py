@@ -23,7 +23,8 @@ applied, reported in the ``policy`` output (1 slack, 2 clipped nominal,
 Two engines compute a step with identical results:
 
 * ``"c"``: the whole step (rows, QP, policy, signals) generated to C and
-  called once through ctypes (:mod:`testbed.filters.codegen`), a few
+  called once per step (:mod:`testbed.filters.codegen`, through the step-loop
+  extension of :mod:`testbed.native.fastcall`, or ctypes without it), a few
   microseconds;
 * ``"python"``: casadi Function + numpy backend, the reference (and the
   fallback when no C compiler is available; the reason is then in

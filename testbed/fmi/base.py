@@ -1,9 +1,12 @@
 """One interface for FMI 2.0 and FMI 3.0 instances (Co-Simulation and Model Exchange).
 
-Accessors are *prepared*: :meth:`FmiInstance.float_setter` and
-:meth:`FmiInstance.float_getter` bind the raw C function, the component and
-preallocated value-reference and value buffers once, so a call in the step
-loop is one ctypes call and one status check.
+Accessors are *prepared*: :meth:`FmiInstance.float_setter`,
+:meth:`FmiInstance.float_getter`, :meth:`FmiInstance.stepper` and
+:meth:`FmiInstance.me_rk4` bind the raw C function, the component and
+preallocated value-reference and value buffers once.  A call in the step loop
+is then one call of the step-loop extension (:mod:`testbed.native.fastcall`:
+the FMI function is called from C, the status checked there), or, without
+the extension, one ctypes call and one status check.
 """
 
 from __future__ import annotations

@@ -22,7 +22,8 @@ timer's own cost, ``timer_us``, included):
   FMI and without Python in the loop (a C loop over the recorded inputs in a library built from the
   same generated source, each call timed with ``clock_gettime``);
 * ``c_filter_ctypes_us``: the same step called from Python (write inputs, ctypes call, read outputs);
-* ``python_fast_path_us``: :meth:`SafetyFilter.step` of the Python filter (its C engine by ctypes);
+* ``python_fast_path_us``: :meth:`SafetyFilter.step` of the Python filter (its C engine through the
+  step-loop extension);
 * ``ctypes_noop_us``: a ctypes call of an empty C function with four arguments (machine calibration:
   an FMI step is three such calls);
 * the same with the prefix ``missile_`` for the missile filter, and ``outputs_equal``: whether the
