@@ -68,13 +68,14 @@ from testbed.fmi.packaging import (
     real_literal,
 )
 from testbed.models import MODELS, PlantModel, get_model
+from testbed.resources import data_root, in_checkout
 
 __all__ = ["FMUBuildError", "FMUVariable", "build_fmus", "fmu_variables", "main"]
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
 #: folder with the hand-written C sources (``common/``); ``$TESTBED_FMU_SOURCES`` overrides it
-FMU_SOURCES = REPO_ROOT / "fmus"
-DEFAULT_OUT = REPO_ROOT / "fmus" / "build"
+FMU_SOURCES = data_root() / "fmus"
+#: ``fmus/build`` in a checkout; an installed package builds into ``./fmus-build``
+DEFAULT_OUT = FMU_SOURCES / "build" if in_checkout() else Path("fmus-build")
 
 _COMMON_C = {2: "fmi2_wrapper.c", 3: "fmi3_wrapper.c"}
 _FMI_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),

@@ -87,6 +87,17 @@ def test_every_shipped_campaign_runs_its_first_run_short(path, tmp_path):
     assert res.records[0]["status"] in ("passed", "failed"), res.records[0]["message"]
 
 
+def test_fmu_campaign_runs_into_the_default_relative_results_folder(tmp_path, monkeypatch, capsys):
+    """`testbed run FILE` from any folder: results/<name> is relative, and the FMUs unpacked under it instantiate."""
+    import csv
+
+    monkeypatch.chdir(tmp_path)
+    path = ROOT / "campaigns" / "uam_terrain.toml"
+    assert main(["run", str(path), "--set", "simulation.stop_time=0.5", "--workers", "1"]) in (0, 1)
+    rows = list(csv.DictReader((tmp_path / "results" / "uam_terrain" / "summary.csv").open()))
+    assert rows and all(r["status"] in ("passed", "failed") for r in rows), [r["message"] for r in rows]
+
+
 def _stop(path) -> float:
     import tomllib
 

@@ -48,9 +48,10 @@ import jsbsim
 from testbed.blocks.jsbsim_logging import SEVERE, LogMessage, LogRouter, format_log, thread_router
 from testbed.core.block import Block, Getter, Port, RunContext, Setter
 from testbed.core.errors import ConfigurationError, SimulationError
+from testbed.resources import data_root
 
-#: Repository root: holds the project's ``aircraft/`` folder (absent in an installed wheel).
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
+#: Folder holding the project's ``aircraft/`` (the repository, or the wheel's copy).
+PROJECT_ROOT = data_root()
 #: JSBSim's own data (aircraft/, engine/, systems/, scripts/) shipped in the wheel.
 JSBSIM_ROOT = Path(jsbsim.get_default_root_dir())
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from testbed.resources import data_root
+
+ROOT = data_root()
 
 
 def catalog() -> dict[str, list[str]]:

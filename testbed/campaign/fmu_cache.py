@@ -12,8 +12,9 @@ import os
 from pathlib import Path
 
 from testbed.core.errors import ConfigurationError
+from testbed.resources import data_root
 
-_ROOT = Path(__file__).resolve().parents[2]
+_ROOT = data_root()
 
 
 def cache_root() -> Path:

@@ -99,7 +99,7 @@ class Simulator:
         if workdir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="testbed-run-")
             workdir = self._tmp.name
-        self.workdir = Path(workdir)
+        self.workdir = Path(workdir).resolve()  # blocks hand it to libraries that resolve paths on their own
         self.rates = {n: self._rate(b) for n, b in diagram.blocks.items()}
         self._layout()
         self.record = self._record_slots(record)

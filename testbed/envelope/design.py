@@ -27,9 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from testbed.core.errors import ConfigurationError
+from testbed.resources import data_root
 
 G_FPS2 = 32.174
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = data_root()
 
 #: operating points written by ``testbed design-models``: name -> (ic, properties)
 DEFAULT_POINTS = {

@@ -78,7 +78,9 @@ def open_fmu(path: str | Path, dest: str | Path) -> FmuArchive:
         raise ConfigurationError(f"FMU file {str(path)!r} does not exist")
     if not zipfile.is_zipfile(path):
         raise ConfigurationError(f"FMU file {str(path)!r} is not a zip archive (corrupt or not an FMU)")
-    dest = Path(dest)
+    # absolute: the FMU receives its resources folder as a file URI built from this path, and a relative one
+    # makes fmi2Instantiate / fmi3InstantiateCoSimulation fail
+    dest = Path(dest).resolve()
     dest.mkdir(parents=True, exist_ok=True)
     try:
         safe_extract(path, dest)
