@@ -18,6 +18,7 @@ timer's own cost, ``timer_us``, included):
   (``ctypes.PyDLL``, no ``argtypes``, arguments converted once): the floor of any ctypes master;
 * ``fmpy_slave_step_us``: the same three calls through fmpy's own ``FMU2Slave.setReal`` / ``doStep`` /
   ``getReal`` (ctypes arrays built on every call): what a script written against fmpy's API pays;
+* ``fmu3_filter_step_us``: ``fmu_filter_step_us`` of the FMI 3.0 export of the same filter;
 * ``c_filter_call_us``: one call of the same compiled step, ``tb_filter_step``, in this process without
   FMI and without Python in the loop (a C loop over the recorded inputs in a library built from the
   same generated source, each call timed with ``clock_gettime``);
@@ -228,6 +229,35 @@ def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
     return out
 
 
+def _fmi3_step_us(filt, inputs: list[list[float]], tmp: Path, h: float) -> float:
+    """``fmu_filter_step_us`` of the FMI 3.0 export (fmi3SetFloat64, fmi3DoStep, fmi3GetFloat64)."""
+    from testbed.export import export_fmu
+    from testbed.fmi import make_instance, open_fmu
+
+    ex = export_fmu(filt, tmp / "f3.fmu", fmi_version=3, step_size=h)
+    arch = open_fmu(ex.path, tmp / "unz3")
+    inst = make_instance(arch, "cs", "bench3")
+    inst.instantiate()
+    inst.enter_initialization(0.0, None, None)
+    inst.exit_initialization()
+    md = arch.md
+    set_in = inst.float_setter([v.valueReference for v in md.modelVariables if v.causality == "input"])
+    get_out = inst.float_getter([v.valueReference for v in md.modelVariables if v.causality == "output"])
+    step, clock = inst.stepper(), [0.0]
+
+    def fmu_step(v):
+        set_in(v)
+        step(clock[0], h)
+        clock[0] += h
+        return get_out()
+
+    try:
+        return _median_us(fmu_step, inputs)
+    finally:
+        inst.terminate()
+        inst.free()
+
+
 def run() -> dict:
     from testbed.export import load_filter
 
@@ -239,6 +269,7 @@ def run() -> dict:
         inputs = _recorded_inputs(f16, "protection", 0, 6.0)
         (tmp / "f16").mkdir()
         res.update(_measure(filt, inputs, tmp / "f16", 1.0 / 120.0))
+        res["fmu3_filter_step_us"] = _fmi3_step_us(filt, inputs, tmp / "f16", 1.0 / 120.0)
         mis = ROOT / "campaigns" / "missile_alpha_hocbf.toml"
         _, mfilt = load_filter(mis, "cbf", run=2)
         m_inputs = _recorded_inputs(mis, "cbf", 2, 3.0)
