@@ -16,7 +16,8 @@ def cmd_export_filter(args) -> int:
     print(f"  tunable parameters ({len(ex.parameters)}): "
           + ", ".join(f"{n}={v:g}" for n, v in zip(f.tunable_names, f.tunable_values)))
     print(f"  outputs ({len(ex.outputs)}): {', '.join(ex.outputs)}")
-    print(f"  replaces the Python block in a campaign with: kind = \"fmu\", path = \"{Path(ex.path).name}\"")
+    # a relative path in a campaign file resolves against the campaign file's folder: print one that works anywhere
+    print(f"  replaces the Python block in a campaign with: kind = \"fmu\", path = \"{Path(ex.path).resolve()}\"")
     return 0
 
 
