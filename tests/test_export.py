@@ -414,3 +414,29 @@ def test_a_measured_limit_is_an_fmu_input_and_tracks_the_python_filter(tmp_path)
     assert stats == {**recs[False]["filters"]["cbf"], "engine": stats["engine"], "solve_time_p50":
                      stats["solve_time_p50"], "solve_time_p99": stats["solve_time_p99"]}
     assert stats["fraction_active"] > 0.5 and py["plant.x"][-1] == pytest.approx(2.0, abs=1e-3)
+
+
+def test_envelope_protection_fmu_true_is_the_one_line_swap(tmp_path):
+    import tomllib
+
+    raw = tomllib.loads(F16.read_text())
+    raw["simulation"]["stop_time"] = 3.0
+    # the file's first scenario (protected F-16, full-aft stick), with the Python filter and with its FMU
+    raw["sweep"]["zip"] = {k: v[:1] for k, v in raw["sweep"]["zip"].items()}
+    raw["sweep"]["grid"] = {"stick.amplitude": [-1.0], "protection.fmu": [False, True]}
+    point = {**{k: v[0] for k, v in raw["sweep"]["zip"].items()}, "stick.amplitude": -1.0}
+    raw["criteria"] = [c for c in raw["criteria"] if all(point.get(k) == v for k, v in c.get("when", {}).items())]
+    path = tmp_path / "f16_fmu.json"
+    path.write_text(json.dumps(raw))
+    res = run_campaign(path, tmp_path / "out", workers=1, report=False)
+    recs = {r["params"]["protection.fmu"]: r for r in res.records}
+    assert all(r["status"] != "error" for r in recs.values()), [r["message"] for r in recs.values()]
+    assert [c["passed"] for c in recs[True]["criteria"]] == [c["passed"] for c in recs[False]["criteria"]]
+    py, fm = (SimulationResult.from_csv(tmp_path / "out" / "runs" / recs[k]["run_id"] / "timeseries.csv")
+              for k in (False, True))
+    np.testing.assert_allclose(fm["protection.elevator"], py["protection.elevator"], rtol=1e-9, atol=0)
+    np.testing.assert_array_equal(fm["protection.status"], py["protection.status"])
+    st_py, st_fm = recs[False]["filters"]["protection"], recs[True]["filters"]["protection"]
+    assert st_fm["engine"].startswith("fmu (") and st_py["engine"] == "c"
+    assert st_fm["fraction_active"] == st_py["fraction_active"] > 0
+    assert st_fm["max_deviation"] == pytest.approx(st_py["max_deviation"], rel=1e-9)

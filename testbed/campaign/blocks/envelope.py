@@ -7,6 +7,7 @@ from typing import ClassVar, Literal
 from pydantic import Field
 
 from testbed.campaign.blocks.base import BlockConfigBase, BuildContext, register
+from testbed.campaign.blocks.filters import FMU_DOC, filter_fmu_block
 
 
 @register
@@ -38,14 +39,21 @@ class EnvelopeProtectionConfig(BlockConfigBase):
                                             "recorded): the unprotected reference run.")
     compiled: bool | Literal["auto"] = Field("auto", description="Use the generated C fast path (auto: when a C "
                                                                  "compiler works; the fallback is reported).")
+    fmu: bool | str = Field(False, description=FMU_DOC)
 
-    def build(self, name: str, ctx: BuildContext):
+    def _protection(self, name: str, bypass: bool):
         from testbed.envelope.protection import EnvelopeProtection
 
         return EnvelopeProtection(name, self.aircraft, self.design, self.limits, gamma_alpha=self.gamma_alpha,
                                   gamma_nz=self.gamma_nz, neglect_direct_lift=self.neglect_direct_lift,
                                   speed_state=self.speed_state,
-                                  bypass=self.bypass, compiled=self.compiled, step_size=self.step_size)
+                                  bypass=bypass, compiled=self.compiled, step_size=self.step_size)
+
+    def build(self, name: str, ctx: BuildContext):
+        if self.fmu is False:
+            return self._protection(name, self.bypass)
+        return filter_fmu_block(name, self.fmu, lambda: self._protection(name, False).filter, ctx,
+                                step_size=self.step_size, bypass=self.bypass)
 
     def filter_signals(self, name: str) -> dict | None:
         if self.bypass:

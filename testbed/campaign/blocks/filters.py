@@ -20,7 +20,7 @@ Case blocks: ``acc_plant``, ``acc_nominal`` (:mod:`testbed.examples.acc`),
 and ``extremum`` (:class:`testbed.filters.monitor.ExtremumMonitor`, running
 extremes and their times, for two-sided criteria on published figures).
 
-Both filter kinds take ``fmu = true`` to run the block's own filter as an
+Both filter kinds (and ``envelope_protection``) take ``fmu = true`` to run the block's own filter as an
 exported FMU (:func:`testbed.export.cached_fmu`, same ports; a sweep over
 ``"<block>.fmu" = [false, true]`` compares the two engines run by run), or
 ``fmu = "path.fmu"`` to use an FMU written by ``testbed export-filter``.
@@ -158,8 +158,25 @@ def _signals_of(name: str, model, cbf_names: list[str]) -> dict:
             "solve_time": f"{name}.solve_time", "policy": f"{name}.policy"}
 
 
-_FMU_DOC = ("Run the filter as an FMU with the same ports: true exports this block's own filter (cached by its C "
+FMU_DOC = ("Run the filter as an FMU with the same ports: true exports this block's own filter (cached by its C "
             "source; every run of a sweep gets its own), a path uses that exported FMU (testbed export-filter).")
+
+
+def filter_fmu_block(name: str, fmu: bool | str, make_filter: Callable, ctx: BuildContext, *,
+                     step_size: float | None, bypass: bool):
+    """The FMU block that stands in for a filter block: ``fmu = true`` exports ``make_filter()`` (cached),
+    a path names an FMU written by ``testbed export-filter``."""
+    from testbed.blocks.fmu_block import FMUBlock
+
+    if bypass:
+        raise ConfigurationError(f"block {name!r}: bypass = true cannot run as an FMU (fmu = {fmu!r})")
+    if fmu is True:
+        from testbed.export import cached_fmu
+
+        path = cached_fmu(make_filter())
+    else:
+        path = ctx.resolve(fmu)
+    return FMUBlock(name, path, step_size=step_size)
 
 
 def _build_filter_block(cfg, name: str, ctx: BuildContext):
@@ -167,17 +184,8 @@ def _build_filter_block(cfg, name: str, ctx: BuildContext):
 
     if cfg.fmu is False:
         return SafetyFilterBlock(name, filter=cfg.make_filter(name), step_size=cfg.step_size, bypass=cfg.bypass)
-    from testbed.blocks.fmu_block import FMUBlock
-
-    if cfg.bypass:
-        raise ConfigurationError(f"block {name!r}: bypass = true cannot run as an FMU (fmu = {cfg.fmu!r})")
-    if cfg.fmu is True:
-        from testbed.export import cached_fmu
-
-        path = cached_fmu(cfg.make_filter(name))
-    else:
-        path = ctx.resolve(cfg.fmu)
-    return FMUBlock(name, path, step_size=cfg.step_size)
+    return filter_fmu_block(name, cfg.fmu, lambda: cfg.make_filter(name), ctx, step_size=cfg.step_size,
+                            bypass=cfg.bypass)
 
 
 @register
@@ -211,7 +219,7 @@ class CBFFilterConfig(BlockConfigBase):
     u_min: list[float] | None = Field(None, description="Override the model's lower input bounds.")
     u_max: list[float] | None = Field(None, description="Override the model's upper input bounds.")
     bypass: bool = Field(False, description="Pass the nominal command through (barriers still evaluated).")
-    fmu: bool | str = Field(False, description=_FMU_DOC)
+    fmu: bool | str = Field(False, description=FMU_DOC)
 
     @model_validator(mode="after")
     def _something(self):
@@ -295,7 +303,7 @@ class MissileAlphaHOCBFConfig(BlockConfigBase):
     backend: Literal["auto", "closed_form", "active_set", "clarabel"] = Field("auto", description="QP backend.")
     compiled: bool | Literal["auto"] = Field("auto", description="C engine (see cbf_filter).")
     bypass: bool = Field(False, description="Pass the nominal command through (barriers still evaluated).")
-    fmu: bool | str = Field(False, description=_FMU_DOC)
+    fmu: bool | str = Field(False, description=FMU_DOC)
 
     def make_filter(self, name: str):
         from testbed.examples.missile import alpha_filter
