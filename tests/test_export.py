@@ -100,6 +100,19 @@ def test_sources_rebuild_to_the_same_filter(fmus, tmp_path):
     np.testing.assert_array_equal(a["delta"], b["delta"])
 
 
+@pytest.mark.parametrize("key", ["acc1", "f16", "missile"])
+def test_sources_are_strict_c99(fmus, key, tmp_path):
+    """What a user builds with another compiler: plain C99, no warnings but casadi's unused arguments."""
+    with zipfile.ZipFile(fmus[key].path) as zf:
+        zf.extractall(tmp_path)
+    src = tmp_path / "sources"
+    for c in sorted(src.glob("*.c")):
+        proc = subprocess.run(["gcc", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-pedantic", "-Wall", "-Wextra",
+                               "-Wno-unused-parameter", "-Wno-unused-const-variable", "-Werror", f"-I{src}", "-c",
+                               str(c), "-o", str(tmp_path / (c.stem + ".o"))], capture_output=True, text=True)
+        assert proc.returncode == 0, f"{c.name}:\n{proc.stderr}"
+
+
 def _missile_input():
     t = np.linspace(0.0, 1.0, 101)
     dt = np.dtype([("time", float), ("alpha", float), ("q", float), ("V", float), ("altitude", float),
