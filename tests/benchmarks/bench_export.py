@@ -100,6 +100,18 @@ def _noop_us() -> float:
     return _median_us(lambda v: fn(a, b, n, d), range(20000), repeat=1)
 
 
+def _cosim_step(inst, in_vr, out_vr, h: float, clock: list[float]):
+    """One co-simulation step through the instance's prepared accessors: set inputs, doStep, get outputs."""
+    set_in, get_out, step = inst.float_setter(in_vr), inst.float_getter(out_vr), inst.stepper()
+
+    def fmu_step(v):
+        set_in(v)
+        step(clock[0], h)
+        clock[0] += h
+        return get_out()
+    return fmu_step
+
+
 def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
     from testbed.export import export_fmu, tunable_filter
     from testbed.filters.codegen import compile_source
@@ -116,33 +128,18 @@ def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
     in_vr = [v.valueReference for v in md.modelVariables if v.causality == "input"]
     out_vars = [v for v in md.modelVariables if v.causality == "output"]
     out_vr = [v.valueReference for v in out_vars]
-    set_in, get_out, step = inst.float_setter(in_vr), inst.float_getter(out_vr), inst.stepper()
     clock = [0.0]
-
-    def fmu_step(v):
-        set_in(v)
-        step(clock[0], h)
-        clock[0] += h
-        return get_out()
-
-    out["fmu_filter_step_us"] = _median_us(fmu_step, inputs)
+    out["fmu_filter_step_us"] = _median_us(_cosim_step(inst, in_vr, out_vr, h, clock), inputs)
 
     from testbed.native import fastcall
 
     os.environ["TESTBED_FASTCALL"] = "0"
     fastcall.reset()
     try:
-        set_c, get_c, step_c = inst.float_setter(in_vr), inst.float_getter(out_vr), inst.stepper()
+        ctypes_step = _cosim_step(inst, in_vr, out_vr, h, clock)
     finally:
         del os.environ["TESTBED_FASTCALL"]
         fastcall.reset()
-
-    def ctypes_step(v):
-        set_c(v)
-        step_c(clock[0], h)
-        clock[0] += h
-        return get_c()
-
     out["fmu_filter_step_ctypes_us"] = _median_us(ctypes_step, inputs)
     slave = inst.fmu  # fmpy's FMU2Slave of the same instance
 
@@ -241,16 +238,8 @@ def _fmi3_step_us(filt, inputs: list[list[float]], tmp: Path, h: float) -> float
     inst.enter_initialization(0.0, None, None)
     inst.exit_initialization()
     md = arch.md
-    set_in = inst.float_setter([v.valueReference for v in md.modelVariables if v.causality == "input"])
-    get_out = inst.float_getter([v.valueReference for v in md.modelVariables if v.causality == "output"])
-    step, clock = inst.stepper(), [0.0]
-
-    def fmu_step(v):
-        set_in(v)
-        step(clock[0], h)
-        clock[0] += h
-        return get_out()
-
+    fmu_step = _cosim_step(inst, [v.valueReference for v in md.modelVariables if v.causality == "input"],
+                           [v.valueReference for v in md.modelVariables if v.causality == "output"], h, [0.0])
     try:
         return _median_us(fmu_step, inputs)
     finally:
