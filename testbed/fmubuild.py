@@ -59,7 +59,8 @@ import casadi as ca
 from testbed import __version__
 from testbed.core.errors import TestbedError
 from testbed.fmi.packaging import (
-    base_unit,
+    add_float_variable,
+    add_unit_definitions,
     build_description,
     c_array,
     c_string,
@@ -233,18 +234,7 @@ def _model_description(model: PlantModel, fmi_version: int, kind: str, token: st
     el.set(get_set, "true")
     el.set(serialize, "true")
 
-    units = sorted({v.unit for v in variables if v.unit})
-    if units:
-        ud = ET.SubElement(root, "UnitDefinitions")
-        for u in units:
-            ue = ET.SubElement(ud, "Unit", name=u)
-            base = base_unit(u)
-            if base:
-                ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in base.items()})
-            if u == "rad":
-                ET.SubElement(ue, "DisplayUnit", name="deg", factor=real_literal(180.0 / math.pi))
-            elif u == "rad/s":
-                ET.SubElement(ue, "DisplayUnit", name="deg/s", factor=real_literal(180.0 / math.pi))
+    add_unit_definitions(root, [v.unit for v in variables])
     lc = ET.SubElement(root, "LogCategories")
     ET.SubElement(lc, "Category", name="logStatusError", description="errors")
     ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime="10.0",
@@ -271,11 +261,7 @@ def _model_description(model: PlantModel, fmi_version: int, kind: str, token: st
             type_attrs["max"] = real_literal(v.upper)
         if v.start is not None:
             type_attrs["start"] = real_literal(v.start)
-        if fmi_version == 2:
-            sv = ET.SubElement(mv, "ScalarVariable", attrs)
-            ET.SubElement(sv, "Real", type_attrs)
-        else:
-            ET.SubElement(mv, "Float64", {**attrs, **type_attrs})
+        add_float_variable(mv, fmi_version, attrs, type_attrs)
 
     ms = ET.SubElement(root, "ModelStructure")
     outputs = [v for v in variables if v.kind == "output"]

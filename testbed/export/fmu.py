@@ -61,7 +61,8 @@ from testbed import __version__
 from testbed.export.tunable import ExportError, tunable_filter
 from testbed.filters import SafetyFilter
 from testbed.fmi.packaging import (
-    base_unit,
+    add_float_variable,
+    add_unit_definitions,
     build_description,
     c_array,
     c_string,
@@ -229,14 +230,7 @@ def _model_description(tf: SafetyFilter, variables: list[FMUVar], fmi_version: i
     else:
         el.set("canGetAndSetFMUstate", "true")
         el.set("canSerializeFMUstate", "true")
-    units = sorted({v.unit for v in variables if v.unit})
-    if units:
-        ud = ET.SubElement(root, "UnitDefinitions")
-        for u in units:
-            ue = ET.SubElement(ud, "Unit", name=u)
-            base = base_unit(u)
-            if base:
-                ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in base.items()})
+    add_unit_definitions(root, [v.unit for v in variables])
     lc = ET.SubElement(root, "LogCategories")
     ET.SubElement(lc, "Category", name="logStatusError", description="errors")
     ET.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime="10.0", stepSize=real_literal(step))
@@ -256,11 +250,7 @@ def _model_description(tf: SafetyFilter, variables: list[FMUVar], fmi_version: i
             t["unit"] = v.unit
         if v.start is not None:
             t["start"] = real_literal(v.start)
-        if fmi_version == 2:
-            sv = ET.SubElement(mv, "ScalarVariable", attrs)
-            ET.SubElement(sv, "Real", t)
-        else:
-            ET.SubElement(mv, "Float64", {**attrs, **t})
+        add_float_variable(mv, fmi_version, attrs, t)
     ms = ET.SubElement(root, "ModelStructure")
     inputs = [v for v in variables if v.causality == "input"]
     params = [v for v in variables if v.causality == "parameter"]

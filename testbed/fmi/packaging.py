@@ -4,6 +4,7 @@ and the build description that lets users rebuild an FMU from its ``sources/``."
 
 from __future__ import annotations
 
+import math
 import re
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
@@ -47,6 +48,30 @@ def c_array(ctype: str, name: str, values: Sequence[str], n: int | None = None) 
     """``static const ctype name[n] = {...};`` (size at least 1: C has no empty arrays)."""
     n = len(values) if n is None else n
     return f"static const {ctype} {name}[{max(n, 1)}] = {{{', '.join(values) if values else '0'}}};\n"
+
+
+def add_unit_definitions(root: ET.Element, units: Sequence[str]) -> None:
+    """``<UnitDefinitions>``: each unit with its SI base-unit exponents, angles with a degree display unit."""
+    units = sorted(set(u for u in units if u))
+    if not units:
+        return
+    ud = ET.SubElement(root, "UnitDefinitions")
+    for u in units:
+        ue = ET.SubElement(ud, "Unit", name=u)
+        base = base_unit(u)
+        if base:
+            ET.SubElement(ue, "BaseUnit", {k: str(e) for k, e in base.items()})
+        if u in ("rad", "rad/s"):
+            ET.SubElement(ue, "DisplayUnit", name=u.replace("rad", "deg"), factor=real_literal(180.0 / math.pi))
+
+
+def add_float_variable(model_variables: ET.Element, fmi_version: int, attrs: dict[str, str],
+                       type_attrs: dict[str, str]) -> None:
+    """A float variable: ``<ScalarVariable ...><Real .../>`` (FMI 2.0) or ``<Float64 .../>`` (FMI 3.0)."""
+    if fmi_version == 2:
+        ET.SubElement(ET.SubElement(model_variables, "ScalarVariable", attrs), "Real", type_attrs)
+    else:
+        ET.SubElement(model_variables, "Float64", {**attrs, **type_attrs})
 
 
 def build_description(ident: str, sources: Sequence[str]) -> bytes:
