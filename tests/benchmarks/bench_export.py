@@ -100,6 +100,26 @@ def _noop_us() -> float:
     return _median_us(lambda v: fn(a, b, n, d), range(20000), repeat=1)
 
 
+def _started(filt, tmp: Path, fmi_version: int, h: float, name: str):
+    """Export ``filt``, unpack, instantiate and initialize it: ``(archive, instance)``."""
+    from testbed.export import export_fmu
+    from testbed.fmi import open_fmu
+
+    ex = export_fmu(filt, tmp / f"{name}.fmu", fmi_version=fmi_version, step_size=h)
+    arch = open_fmu(ex.path, tmp / f"unz-{name}")
+    return arch, _instance(arch, name)
+
+
+def _instance(arch, name: str):
+    from testbed.fmi import make_instance
+
+    inst = make_instance(arch, "cs", name)
+    inst.instantiate()
+    inst.enter_initialization(0.0, None, None)
+    inst.exit_initialization()
+    return inst
+
+
 def _cosim_step(inst, in_vr, out_vr, h: float, clock: list[float]):
     """One co-simulation step through the instance's prepared accessors: set inputs, doStep, get outputs."""
     set_in, get_out, step = inst.float_setter(in_vr), inst.float_getter(out_vr), inst.stepper()
@@ -113,17 +133,11 @@ def _cosim_step(inst, in_vr, out_vr, h: float, clock: list[float]):
 
 
 def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
-    from testbed.export import export_fmu, tunable_filter
+    from testbed.export import tunable_filter
     from testbed.filters.codegen import compile_source
-    from testbed.fmi import make_instance, open_fmu
 
     out: dict = {}
-    ex = export_fmu(filt, tmp / "f.fmu", fmi_version=2, step_size=h)
-    arch = open_fmu(ex.path, tmp / "unz")
-    inst = make_instance(arch, "cs", "bench")
-    inst.instantiate()
-    inst.enter_initialization(0.0, None, None)
-    inst.exit_initialization()
+    arch, inst = _started(filt, tmp, 2, h, "bench")
     md = arch.md
     in_vr = [v.valueReference for v in md.modelVariables if v.causality == "input"]
     out_vars = [v for v in md.modelVariables if v.causality == "output"]
@@ -152,7 +166,7 @@ def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
     out["fmpy_slave_step_us"] = _median_us(fmpy_step, inputs)
 
     # raw entry points of the same loaded library and instance
-    lib = ctypes.PyDLL(str(next((tmp / "unz" / "binaries").rglob("*.so"))))
+    lib = ctypes.PyDLL(str(next((arch.unzipdir / "binaries").rglob("*.so"))))
     sr, ds, gr = lib.fmi2SetReal, lib.fmi2DoStep, lib.fmi2GetReal
     for fn in (sr, ds, gr):
         fn.argtypes, fn.restype = None, ctypes.c_int
@@ -202,10 +216,7 @@ def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
     idx = [tf.output_names.index(nm) for nm in names]
     skip = names.index("solve_time")
     equal = True
-    inst2 = make_instance(arch, "cs", "check")
-    inst2.instantiate()
-    inst2.enter_initialization(0.0, None, None)
-    inst2.exit_initialization()
+    inst2 = _instance(arch, "check")
     s2, g2, st2 = inst2.float_setter(in_vr), inst2.float_getter(out_vr), inst2.stepper()
     fresh = cs.new_buffer()
     for k, v in enumerate(inputs):
@@ -228,15 +239,7 @@ def _measure(filt, inputs: list[list[float]], tmp: Path, h: float) -> dict:
 
 def _fmi3_step_us(filt, inputs: list[list[float]], tmp: Path, h: float) -> float:
     """``fmu_filter_step_us`` of the FMI 3.0 export (fmi3SetFloat64, fmi3DoStep, fmi3GetFloat64)."""
-    from testbed.export import export_fmu
-    from testbed.fmi import make_instance, open_fmu
-
-    ex = export_fmu(filt, tmp / "f3.fmu", fmi_version=3, step_size=h)
-    arch = open_fmu(ex.path, tmp / "unz3")
-    inst = make_instance(arch, "cs", "bench3")
-    inst.instantiate()
-    inst.enter_initialization(0.0, None, None)
-    inst.exit_initialization()
+    arch, inst = _started(filt, tmp, 3, h, "bench3")
     md = arch.md
     fmu_step = _cosim_step(inst, [v.valueReference for v in md.modelVariables if v.causality == "input"],
                            [v.valueReference for v in md.modelVariables if v.causality == "output"], h, [0.0])
