@@ -392,7 +392,7 @@ class _Prepared:
 
     model: PlantModel
     code_hash: str
-    src_dir: Path  # model C code, plant_config.h, plant_api.h, plant_core.c
+    src_dir: Path  # model C code, plant_config.h, plant_api.h, plant_state.h, plant_core.c
     c_file: str
     h_file: str
     objects: list[Path]
@@ -407,10 +407,10 @@ def _prepare_model(model: PlantModel, root: Path, sources: Path) -> _Prepared:
     except Exception as exc:  # casadi raises RuntimeError with its own message
         raise FMUBuildError(f"{label}: casadi code generation failed: {exc}") from exc
     (src / "plant_config.h").write_text(_config_header(model, h_file, sizes))
-    for name in ("plant_api.h", "plant_core.c"):
+    for name in ("plant_api.h", "plant_state.h", "plant_core.c"):
         shutil.copy2(_common_file(name, label, sources), src / name)
     digest = hashlib.sha256()
-    for name in (c_file, "plant_config.h", "plant_core.c"):
+    for name in (c_file, "plant_config.h", "plant_state.h", "plant_core.c"):
         digest.update((src / name).read_bytes())
     return _Prepared(model, digest.hexdigest(), src, c_file, h_file, [])
 
@@ -439,7 +439,7 @@ def _build_one(prep: _Prepared, fmi_version: int, kind: str, token: str, model_d
     src = work / "sources"
     src.mkdir(parents=True)
     wrapper = _COMMON_C[fmi_version]
-    for name in (prep.c_file, prep.h_file, "plant_config.h", "plant_api.h", "plant_core.c"):
+    for name in (prep.c_file, prep.h_file, "plant_config.h", "plant_api.h", "plant_state.h", "plant_core.c"):
         shutil.copy2(prep.src_dir / name, src / name)
     shutil.copy2(wrapper_src, src / wrapper)
     for name in _FMI_HEADERS[fmi_version]:

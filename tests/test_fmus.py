@@ -399,7 +399,11 @@ def test_cs_state_roundtrip_reproduces_continuation(plant_fmus, tmp_path, model,
         # a damaged blob is rejected with a message
         with pytest.raises(FMICallException):
             b.fmu.deserializeFMUState(blob[:-8])
-        assert any("serialized FMU state" in s for s in b.messages)
+        assert any("serialized FMU state has" in s for s in b.messages)
+        # a blob of the right size from another FMU (here: its token hash changed) is refused too
+        with pytest.raises(FMICallException):
+            b.fmu.deserializeFMUState(blob[:4] + bytes([blob[4] ^ 0xFF]) + blob[5:])
+        assert any("not written by this FMU" in s for s in b.messages)
     finally:
         a.close()
         b.close()

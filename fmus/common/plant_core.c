@@ -9,6 +9,7 @@
 
 #include "plant_api.h"
 #include "plant_config.h"
+#include "plant_state.h"
 
 #define PLANT_MAX1(n) ((n) > 0 ? (n) : 1)
 #define NXA PLANT_MAX1(PLANT_NX)
@@ -377,57 +378,17 @@ int plant_do_step(Plant* pl, double t, double h) {
     return PLANT_OK;
 }
 
-/* ---- serialization --------------------------------------------------- */
+/* ---- serialization (format: plant_state.h) ------------------------------- */
 
-typedef struct {
-    unsigned int magic;
-    unsigned int token_hash;
-    unsigned int nx, nu, np, ny;
-    unsigned long long size;
-} PlantHeader;
+static const unsigned int plant_layout[4] = {PLANT_NX, PLANT_NU, PLANT_NP, PLANT_NY};
 
-static unsigned int token_hash(void) {
-    const char* s = plant_token;
-    unsigned int h = 2166136261u;
-    while (*s) {
-        h ^= (unsigned char)*s++;
-        h *= 16777619u;
-    }
-    return h;
-}
-
-size_t plant_serialized_size(void) {
-    return sizeof(PlantHeader) + sizeof(PlantState);
-}
+size_t plant_serialized_size(void) { return plant_state_blob_size(sizeof(PlantState)); }
 
 void plant_serialize(const void* s, unsigned char* buf) {
-    PlantHeader hd;
-    memset(&hd, 0, sizeof(hd));
-    hd.magic = PLANT_MAGIC;
-    hd.token_hash = token_hash();
-    hd.nx = PLANT_NX;
-    hd.nu = PLANT_NU;
-    hd.np = PLANT_NP;
-    hd.ny = PLANT_NY;
-    hd.size = sizeof(PlantState);
-    memcpy(buf, &hd, sizeof(hd));
-    memcpy(buf + sizeof(hd), s, sizeof(PlantState));
+    plant_state_write(buf, PLANT_MAGIC, plant_layout, s, sizeof(PlantState));
 }
 
 int plant_deserialize(Plant* pl, const unsigned char* buf, size_t size, void* out) {
-    PlantHeader hd;
-    if (size != plant_serialized_size()) {
-        snprintf(pl->msg, sizeof(pl->msg), "%s: serialized FMU state has %zu bytes, expected %zu", PLANT_NAME,
-                 size, plant_serialized_size());
-        return PLANT_ERROR;
-    }
-    memcpy(&hd, buf, sizeof(hd));
-    if (hd.magic != PLANT_MAGIC || hd.token_hash != token_hash() || hd.nx != PLANT_NX || hd.nu != PLANT_NU ||
-        hd.np != PLANT_NP || hd.ny != PLANT_NY || hd.size != sizeof(PlantState)) {
-        snprintf(pl->msg, sizeof(pl->msg),
-                 "%s: serialized FMU state was not written by this FMU (header mismatch)", PLANT_NAME);
-        return PLANT_ERROR;
-    }
-    memcpy(out, buf + sizeof(hd), sizeof(PlantState));
-    return PLANT_OK;
+    return plant_state_read(buf, size, PLANT_MAGIC, plant_layout, out, sizeof(PlantState), PLANT_NAME, pl->msg,
+                            sizeof(pl->msg));
 }

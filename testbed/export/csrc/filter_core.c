@@ -28,6 +28,7 @@
 
 #include "filter_config.h"
 #include "plant_api.h"
+#include "plant_state.h"
 
 int tb_filter_step(double* io);
 int tb_filter_prepare(double* io);
@@ -197,57 +198,19 @@ void plant_load_state(Plant* pl, const void* state) {
     pl->need_prepare = 1;
 }
 
-/* ---- serialization --------------------------------------------------- */
+/* ---- serialization (format: plant_state.h) ------------------------------- */
 
 #define FLT_MAGIC 0x46504254u /* "TBPF" */
 
-typedef struct {
-    unsigned int magic;
-    unsigned int token_hash;
-    unsigned int nin, nth, nout, buf;
-    unsigned long long size;
-} FilterHeader;
+static const unsigned int filter_layout[4] = {FLT_NIN, FLT_NTH, FLT_NOUT, FLT_BUF};
 
-static unsigned int token_hash(void) {
-    const char* s = plant_token;
-    unsigned int h = 2166136261u;
-    while (*s) {
-        h ^= (unsigned char)*s++;
-        h *= 16777619u;
-    }
-    return h;
-}
-
-size_t plant_serialized_size(void) { return sizeof(FilterHeader) + sizeof(PlantState); }
+size_t plant_serialized_size(void) { return plant_state_blob_size(sizeof(PlantState)); }
 
 void plant_serialize(const void* s, unsigned char* buf) {
-    FilterHeader hd;
-    memset(&hd, 0, sizeof(hd));
-    hd.magic = FLT_MAGIC;
-    hd.token_hash = token_hash();
-    hd.nin = FLT_NIN;
-    hd.nth = FLT_NTH;
-    hd.nout = FLT_NOUT;
-    hd.buf = FLT_BUF;
-    hd.size = sizeof(PlantState);
-    memcpy(buf, &hd, sizeof(hd));
-    memcpy(buf + sizeof(hd), s, sizeof(PlantState));
+    plant_state_write(buf, FLT_MAGIC, filter_layout, s, sizeof(PlantState));
 }
 
 int plant_deserialize(Plant* pl, const unsigned char* buf, size_t size, void* out) {
-    FilterHeader hd;
-    if (size != plant_serialized_size()) {
-        snprintf(pl->msg, sizeof(pl->msg), "%s: serialized FMU state has %zu bytes, expected %zu", FLT_NAME, size,
-                 plant_serialized_size());
-        return PLANT_ERROR;
-    }
-    memcpy(&hd, buf, sizeof(hd));
-    if (hd.magic != FLT_MAGIC || hd.token_hash != token_hash() || hd.nin != FLT_NIN || hd.nth != FLT_NTH ||
-        hd.nout != FLT_NOUT || hd.buf != FLT_BUF || hd.size != sizeof(PlantState)) {
-        snprintf(pl->msg, sizeof(pl->msg), "%s: serialized FMU state was not written by this FMU (header mismatch)",
-                 FLT_NAME);
-        return PLANT_ERROR;
-    }
-    memcpy(out, buf + sizeof(hd), sizeof(PlantState));
-    return PLANT_OK;
+    return plant_state_read(buf, size, FLT_MAGIC, filter_layout, out, sizeof(PlantState), FLT_NAME, pl->msg,
+                            sizeof(pl->msg));
 }
