@@ -223,6 +223,15 @@ def test_acc_campaign_with_fmu_true_gives_the_same_commands(tmp_path):
         assert py["filters"]["cbf"]["max_deviation"] > 0
         assert fm["filters"]["cbf"]["engine"].startswith("fmu (") and py["filters"]["cbf"]["engine"] == "c"
     assert recs[("hold", True)]["status"] == "passed"
+    import pandas as pd
+
+    summary = pd.read_csv(tmp_path / "out" / "summary.csv")
+    engines = dict(zip(summary["cbf.fmu"], summary["cbf.engine"]))
+    assert engines[False] == "c" and engines[True].startswith("fmu (")
+    from testbed.campaign.report import write_report
+
+    html = write_report(tmp_path / "out").read_text()
+    assert html.count('<td class="l">fmu (cbf_') == 2 and html.count('<td class="l">c</td>') == 2  # engine column
 
 
 def test_exported_fmu_path_replaces_the_block(fmus, tmp_path):

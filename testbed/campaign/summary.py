@@ -17,6 +17,8 @@ from pathlib import Path
 #: safety-filter statistics reported per filter block
 FILTER_STATS = ("fraction_active", "activation_episodes", "min_h", "max_deviation", "mean_deviation",
                 "infeasible_steps", "solver_failure_steps", "fallback_steps", "solve_time_p50", "solve_time_p99")
+#: what ran each filter (``c``, ``python``, ``fmu (<file>, ...)``), after the statistics in summary.csv
+FILTER_INFO = ("engine",)
 
 
 def filter_blocks(model) -> list[str]:
@@ -28,7 +30,7 @@ def summary_columns(campaign) -> list[str]:
     for c in campaign.model.criteria:
         cols += [f"{c.name}.passed", f"{c.name}.value", f"{c.name}.margin"]
     for f in filter_blocks(campaign.model):
-        cols += [f"{f}.{s}" for s in FILTER_STATS]
+        cols += [f"{f}.{s}" for s in FILTER_STATS + FILTER_INFO]
     return cols + ["wall_s", "message"]
 
 
