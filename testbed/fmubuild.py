@@ -60,6 +60,7 @@ from testbed import __version__
 from testbed.core.errors import TestbedError
 from testbed.fmi.packaging import (
     add_float_variable,
+    add_source_files,
     add_unit_definitions,
     build_description,
     c_array,
@@ -201,7 +202,12 @@ def _dependencies(model: PlantModel, var: FMUVariable, *, initial: bool, kind: s
     return deps
 
 
-def _model_description(model: PlantModel, fmi_version: int, kind: str, token: str) -> bytes:
+def _c_sources(c_file: str, fmi_version: int) -> list[str]:
+    """The C files of a plant FMU's ``sources/`` (listed in its build description / FMI 2.0 SourceFiles)."""
+    return [c_file, "plant_core.c", _COMMON_C[fmi_version], "fmu_variant.c"]
+
+
+def _model_description(model: PlantModel, fmi_version: int, kind: str, token: str, c_file: str) -> bytes:
     variables = fmu_variables(model, fmi_version, kind)
     by_kind = {(v.kind, v.index): v for v in variables}
     # FMI 2 references variables by their 1-based position, FMI 3 by value reference
@@ -233,6 +239,8 @@ def _model_description(model: PlantModel, fmi_version: int, kind: str, token: st
             el.set("providesIntermediateUpdate", "false")
     el.set(get_set, "true")
     el.set(serialize, "true")
+    if fmi_version == 2:
+        add_source_files(el, _c_sources(c_file, fmi_version))
 
     add_unit_definitions(root, [v.unit for v in variables])
     lc = ET.SubElement(root, "LogCategories")
@@ -428,7 +436,7 @@ def _compile_objects(label: str, cc: str, src: Path, names: Sequence[str], inclu
 def _describe(prep: _Prepared, fmi_version: int, kind: str) -> tuple[str, bytes]:
     """Instantiation token and modelDescription.xml (casadi calls: main thread only)."""
     token = "{" + str(uuid.uuid5(_TOKEN_NS, f"{prep.code_hash}|{fmi_version}|{kind}|{__version__}")) + "}"
-    return token, _model_description(prep.model, fmi_version, kind, token)
+    return token, _model_description(prep.model, fmi_version, kind, token, prep.c_file)
 
 
 def _build_one(prep: _Prepared, fmi_version: int, kind: str, token: str, model_description: bytes,
@@ -445,7 +453,7 @@ def _build_one(prep: _Prepared, fmi_version: int, kind: str, token: str, model_d
     for name in _FMI_HEADERS[fmi_version]:
         shutil.copy2(headers / name, src / name)
     (src / "fmu_variant.c").write_text(_variant_source(model, kind, token))
-    c_sources = [prep.c_file, "plant_core.c", wrapper, "fmu_variant.c"]
+    c_sources = _c_sources(prep.c_file, fmi_version)
     (src / "buildDescription.xml").write_bytes(build_description(model.name, c_sources))
     (work / "modelDescription.xml").write_bytes(model_description)
 

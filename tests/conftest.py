@@ -34,3 +34,51 @@ def plant_fmus(tmp_path_factory):
 
 class _FMUs(dict):
     info: dict
+
+
+def rebuilt_by_fmpy(fmu, tmp_path):
+    """``fmu`` with its binary deleted and rebuilt from ``sources/`` by ``fmpy.build.build_platform_binary``
+    (CMake; the test is skipped without it).  Returns the path of the rebuilt FMU."""
+    import shutil
+    import zipfile
+
+    from fmpy import read_model_description
+    from fmpy.build import build_platform_binary
+
+    if shutil.which("cmake") is None:
+        pytest.skip("cmake is not installed")
+    work = tmp_path / "unz"
+    with zipfile.ZipFile(fmu) as zf:
+        zf.extractall(work)
+    # FMI 2.0: <SourceFiles> in the model description; FMI 3.0: sources/buildDescription.xml
+    assert read_model_description(str(work)).buildConfigurations
+    for lib in (work / "binaries").rglob("*.so"):
+        lib.unlink()
+    (tmp_path / "build").mkdir()
+    build_platform_binary(work.resolve(), build_dir=(tmp_path / "build").resolve())
+    assert list((work / "binaries").rglob("*.so"))
+    rebuilt = tmp_path / "rebuilt.fmu"
+    with zipfile.ZipFile(rebuilt, "w") as zf:
+        for p in sorted(work.rglob("*")):
+            if p.is_file():
+                zf.write(p, p.relative_to(work).as_posix())
+    return rebuilt
+
+
+def same_simulation(a_fmu, b_fmu, skip=()):
+    """Simulate both FMUs with fmpy for 1 s on the same smooth inputs; assert equal outputs (1e-12)."""
+    import numpy as np
+    from fmpy import read_model_description, simulate_fmu
+
+    md = read_model_description(str(a_fmu))
+    ins = [v.name for v in md.modelVariables if v.causality == "input"]
+    out = [v.name for v in md.modelVariables if v.causality == "output" and v.name not in skip]
+    t = np.linspace(0.0, 1.0, 101)
+    inp = np.zeros(t.size, np.dtype([("time", float)] + [(n, float) for n in ins]))
+    inp["time"] = t
+    for k, n in enumerate(ins):
+        inp[n] = 0.1 * (k + 1) * np.sin(3.0 * t + k)
+    kw = dict(stop_time=1.0, output_interval=0.01, input=inp if ins else None, output=out)
+    a, b = simulate_fmu(str(a_fmu), **kw), simulate_fmu(str(b_fmu), **kw)
+    for n in out:
+        np.testing.assert_allclose(b[n], a[n], rtol=1e-12, atol=1e-12, err_msg=n)

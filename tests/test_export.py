@@ -113,6 +113,14 @@ def test_sources_are_strict_c99(fmus, key, tmp_path):
         assert proc.returncode == 0, f"{c.name}:\n{proc.stderr}"
 
 
+@pytest.mark.parametrize("key", ["acc1", "missile"], ids=["fmi2", "fmi3"])
+def test_fmpy_build_platform_binary_rebuilds_the_fmu(fmus, key, tmp_path):
+    """The route a Windows or macOS user takes: fmpy builds the binary from sources/ with CMake."""
+    from conftest import rebuilt_by_fmpy, same_simulation
+
+    same_simulation(fmus[key].path, rebuilt_by_fmpy(fmus[key].path, tmp_path), skip=("solve_time",))
+
+
 def _missile_input():
     t = np.linspace(0.0, 1.0, 101)
     dt = np.dtype([("time", float), ("alpha", float), ("q", float), ("V", float), ("altitude", float),

@@ -528,3 +528,12 @@ def test_cli_main(tmp_path, capsys):
     assert "built 1 FMUs" in capsys.readouterr().out
     assert main(["--out", str(tmp_path), "--model", "plane"]) == 1
     assert "unknown model 'plane'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("version, kind", [(2, "me"), (3, "cs")])
+def test_fmpy_build_platform_binary_rebuilds_the_plant_fmu(plant_fmus, version, kind, tmp_path):
+    """What a Windows or macOS user does with sources/: fmpy's CMake build gives the same FMU."""
+    from conftest import rebuilt_by_fmpy, same_simulation
+
+    path = plant_fmus[("missile", version, kind)]
+    same_simulation(path, rebuilt_by_fmpy(path, tmp_path))

@@ -62,6 +62,7 @@ from testbed.export.tunable import ExportError, tunable_filter
 from testbed.filters import SafetyFilter
 from testbed.fmi.packaging import (
     add_float_variable,
+    add_source_files,
     add_unit_definitions,
     build_description,
     c_array,
@@ -209,6 +210,11 @@ def _tunable_dependencies(tf: SafetyFilter) -> dict[int, tuple[int, ...]]:
     return deps
 
 
+def _c_files(fmi_version: int) -> list[str]:
+    """The C files of an exported filter's ``sources/`` (build description / FMI 2.0 SourceFiles)."""
+    return ["tbfilter.c", "filter_core.c", _WRAPPER[fmi_version], "fmu_variant.c"]
+
+
 def _model_description(tf: SafetyFilter, variables: list[FMUVar], fmi_version: int, ident: str, token: str,
                        step: float) -> bytes:
     root = ET.Element("fmiModelDescription")
@@ -230,6 +236,7 @@ def _model_description(tf: SafetyFilter, variables: list[FMUVar], fmi_version: i
     else:
         el.set("canGetAndSetFMUstate", "true")
         el.set("canSerializeFMUstate", "true")
+        add_source_files(el, _c_files(fmi_version))
     add_unit_definitions(root, [v.unit for v in variables])
     lc = ET.SubElement(root, "LogCategories")
     ET.SubElement(lc, "Category", name="logStatusError", description="errors")
@@ -377,7 +384,7 @@ def export_fmu(filt: SafetyFilter, out: str | Path, *, fmi_version: int = 2, ste
         shutil.copy2(common / _WRAPPER[fmi_version], srcd / _WRAPPER[fmi_version])
         for h in _HEADERS[fmi_version]:
             shutil.copy2(headers / h, srcd / h)
-        c_files = ["tbfilter.c", "filter_core.c", _WRAPPER[fmi_version], "fmu_variant.c"]
+        c_files = _c_files(fmi_version)
         (srcd / "buildDescription.xml").write_bytes(build_description(ident, c_files))
         (work / "modelDescription.xml").write_bytes(md)
         bindir = work / "binaries" / plat

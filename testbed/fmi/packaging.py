@@ -74,6 +74,14 @@ def add_float_variable(model_variables: ET.Element, fmi_version: int, attrs: dic
         ET.SubElement(model_variables, "Float64", {**attrs, **type_attrs})
 
 
+def add_source_files(interface: ET.Element, sources: Sequence[str]) -> None:
+    """FMI 2.0: ``<SourceFiles>`` of the ``<CoSimulation>`` / ``<ModelExchange>`` element (where FMI 2.0 tools,
+    fmpy's ``build_platform_binary`` among them, find the C files; FMI 3.0 uses the build description)."""
+    sf = ET.SubElement(interface, "SourceFiles")
+    for s in sources:
+        ET.SubElement(sf, "File", name=s)
+
+
 def build_description(ident: str, sources: Sequence[str]) -> bytes:
     """``sources/buildDescription.xml`` (FMI 3.0 format, also read by fmpy for FMI 2.0 FMUs)."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
