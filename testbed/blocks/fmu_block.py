@@ -216,9 +216,6 @@ class FMUBlock(Block):
         for n, value in self.start_values.items():
             inst.set_start(by_name[n], value)
         inst.enter_initialization(ctx.start_time, ctx.stop_time, None)
-        self._initializing = True
-        vrs = [v.valueReference for v in self._out_vars]
-        self._get_all = inst.float_getter(vrs) if vrs else (lambda: ())
         if self.kind == "cs":
             self._step = inst.stepper()
         else:
