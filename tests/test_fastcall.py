@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import os
 
 import numpy as np
 import pytest
@@ -10,6 +11,10 @@ import pytest
 from testbed.blocks.fmu_block import FMUBlock
 from testbed.core import Diagram, SimulationError, Simulator
 from testbed.native import compile_shared, fastcall
+
+# these tests compare the extension with the ctypes path: without the extension there is nothing to compare
+pytestmark = pytest.mark.skipif(os.environ.get("TESTBED_FASTCALL") == "0",
+                                reason="the step-loop extension is disabled by TESTBED_FASTCALL=0")
 
 _FAKE = r"""
 #include <stdbool.h>
