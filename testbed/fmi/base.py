@@ -55,6 +55,7 @@ class FmiInstance:
     #: C function names of the version (set by the subclass)
     F_SET_TIME = F_SET_X = F_GET_X = F_GET_DX = F_COMPLETED = ""
     F_ENTER_CT = F_GET_STATE = F_SET_STATE = F_FREE_STATE = F_TERMINATE = ""
+    F_SET_FLOAT = F_GET_FLOAT = F_DO_STEP = ""
     BOOL: type = bool
     FMI_MAJOR: int = 0
 
@@ -139,13 +140,37 @@ class FmiInstance:
         raise NotImplementedError
 
     def float_setter(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
-        raise NotImplementedError
+        """``set(values)``: set the float variables ``vrs`` (raises :class:`FmiCallError` on failure)."""
+        fast = self._fast(self.F_SET_FLOAT)
+        if fast is None:
+            return self._ctypes_setter(vrs)
+        ext, fn, comp, on_error = fast
+        return ext.RealSetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
 
-    def float_getter(self, vrs: Sequence[int]) -> Callable[[], Sequence[float]]:
-        raise NotImplementedError
+    def float_getter(self, vrs: Sequence[int]) -> Callable[..., Sequence[float]]:
+        """``get(t=None)``: the float variables ``vrs`` (the time argument of the master is ignored)."""
+        fast = self._fast(self.F_GET_FLOAT)
+        if fast is None:
+            return self._ctypes_getter(vrs)
+        ext, fn, comp, on_error = fast
+        return ext.RealGetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
 
     def stepper(self) -> Callable[[float, float], None]:
         """Co-Simulation: return ``do_step(t, h)`` that raises :class:`FmiCallError` on failure."""
+        fast = self._fast(self.F_DO_STEP)
+        if fast is None:
+            return self._ctypes_stepper()
+        ext, fn, comp, on_error = fast
+        return ext.Stepper(self.FMI_MAJOR, fn, comp, on_error, self)
+
+    # the same through ctypes, where the step-loop extension is not available (one file per FMI version)
+    def _ctypes_setter(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
+        raise NotImplementedError
+
+    def _ctypes_getter(self, vrs: Sequence[int]) -> Callable[..., Sequence[float]]:
+        raise NotImplementedError
+
+    def _ctypes_stepper(self) -> Callable[[float, float], None]:
         raise NotImplementedError
 
     def update_discrete_states(self) -> None:

@@ -18,6 +18,7 @@ class Fmi2Instance(FmiInstance):
     F_TERMINATE = "fmi2Terminate"
     BOOL = c_int
     FMI_MAJOR = 2
+    F_SET_FLOAT, F_GET_FLOAT, F_DO_STEP = "fmi2SetReal", "fmi2GetReal", "fmi2DoStep"
 
     def __init__(self, archive, kind: str, instance_name: str) -> None:
         from fmpy.fmi2 import FMU2Model, FMU2Slave
@@ -78,11 +79,7 @@ class Fmi2Instance(FmiInstance):
         except Exception as exc:
             raise FmiCallError(f"{fn}({variable.name}={value!r})", 3, self.log) from exc
 
-    def float_setter(self, vrs):
-        fast = self._fast("fmi2SetReal")
-        if fast is not None:
-            ext, fn, comp, on_error = fast
-            return ext.RealSetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
+    def _ctypes_setter(self, vrs):
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi2SetReal"), self.log, c_size_t(n)
@@ -94,11 +91,7 @@ class Fmi2Instance(FmiInstance):
                 raise FmiCallError("fmi2SetReal", s, log)
         return set_real
 
-    def float_getter(self, vrs):
-        fast = self._fast("fmi2GetReal")
-        if fast is not None:
-            ext, fn, comp, on_error = fast
-            return ext.RealGetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
+    def _ctypes_getter(self, vrs):
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi2GetReal"), self.log, c_size_t(n)
@@ -110,11 +103,7 @@ class Fmi2Instance(FmiInstance):
             return buf
         return get_real
 
-    def stepper(self):
-        fast = self._fast("fmi2DoStep")
-        if fast is not None:
-            ext, fn, comp, on_error = fast
-            return ext.Stepper(self.FMI_MAJOR, fn, comp, on_error, self)
+    def _ctypes_stepper(self):
         (fn, c), log, true = self._raw("fmi2DoStep"), self.log, c_int(1)
 
         def do_step(t, h):

@@ -25,6 +25,7 @@ class Fmi3Instance(FmiInstance):
     F_TERMINATE = "fmi3Terminate"
     BOOL = c_bool
     FMI_MAJOR = 3
+    F_SET_FLOAT, F_GET_FLOAT, F_DO_STEP = "fmi3SetFloat64", "fmi3GetFloat64", "fmi3DoStep"
 
     def __init__(self, archive, kind: str, instance_name: str) -> None:
         from fmpy.fmi3 import FMU3Model, FMU3Slave
@@ -61,11 +62,7 @@ class Fmi3Instance(FmiInstance):
         except Exception as exc:
             raise FmiCallError(f"fmi3{name[0].upper()}{name[1:]}({variable.name}={value!r})", 3, self.log) from exc
 
-    def float_setter(self, vrs):
-        fast = self._fast("fmi3SetFloat64")
-        if fast is not None:
-            ext, fn, comp, on_error = fast
-            return ext.RealSetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
+    def _ctypes_setter(self, vrs):
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi3SetFloat64"), self.log, c_size_t(n)
@@ -77,11 +74,7 @@ class Fmi3Instance(FmiInstance):
                 raise FmiCallError("fmi3SetFloat64", s, log)
         return set_float64
 
-    def float_getter(self, vrs):
-        fast = self._fast("fmi3GetFloat64")
-        if fast is not None:
-            ext, fn, comp, on_error = fast
-            return ext.RealGetter(self.FMI_MAJOR, fn, comp, list(vrs), on_error, self)
+    def _ctypes_getter(self, vrs):
         n = len(vrs)
         vr, buf = (c_uint * n)(*vrs), (c_double * n)()
         (fn, c), log, n_ = self._raw("fmi3GetFloat64"), self.log, c_size_t(n)
@@ -93,11 +86,7 @@ class Fmi3Instance(FmiInstance):
             return buf
         return get_float64
 
-    def stepper(self):
-        fast = self._fast("fmi3DoStep")
-        if fast is not None:
-            ext, fn, comp, on_error = fast
-            return ext.Stepper(self.FMI_MAJOR, fn, comp, on_error, self)
+    def _ctypes_stepper(self):
         (fn, c), log, true = self._raw("fmi3DoStep"), self.log, c_bool(True)
         ev, term, early, last = c_bool(), c_bool(), c_bool(), c_double()
         refs = (byref(ev), byref(term), byref(early), byref(last))
