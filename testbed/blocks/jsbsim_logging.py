@@ -88,6 +88,10 @@ class LogRouter(jsbsim.FGLogger):
         self._parts.append(message)
 
     def flush(self) -> None:
+        if not self._parts:
+            # JSBSim opens and flushes a log record on every step, almost always empty: keep that path short
+            self._file = self._line = None
+            return
         parts, self._parts = self._parts, []
         file, line, self._file, self._line = self._file, self._line, None, None
         text = "".join(parts).strip("\n")
