@@ -12,13 +12,10 @@ import os
 from pathlib import Path
 
 from testbed.core.errors import ConfigurationError
+from testbed.native.compiler import cache_root
 from testbed.resources import data_root
 
 _ROOT = data_root()
-
-
-def cache_root() -> Path:
-    return Path(os.environ.get("TESTBED_CACHE", Path.home() / ".cache" / "testbed"))
 
 
 def source_stamp() -> str:

@@ -145,23 +145,27 @@ class Simulator:
 
     def _record_slots(self, record: Sequence[str] | None) -> list[int]:
         if record is None:
-            self.record_labels = list(self.columns)
+            self.record_labels, self.record_units = list(self.columns), list(self.units)
             return list(range(self.n_outputs))
-        slots, labels = [], []
+        slots, labels, units = [], [], []
         for addr in record:
             b, p = split_address(addr)
             blk = self.diagram.block(b)
             if p in blk._out_index:
-                slots.append(self.slot[(b, blk._out_index[p])])
+                j = blk._out_index[p]
+                slots.append(self.slot[(b, j)])
+                units.append(blk.outputs[j].unit)
             elif p in blk._in_index:
                 # an input's column keeps the input's address, whichever output feeds it
-                slots.append(self.in_slot[(b, blk._in_index[p])])
+                i = blk._in_index[p]
+                slots.append(self.in_slot[(b, i)])
+                units.append(blk.inputs[i].unit)
             else:
                 raise ConfigurationError(
                     f"cannot record {addr!r}: block {b!r} has no port {p!r}"
                 )
             labels.append(f"{b}.{p}")
-        self.record_labels = labels
+        self.record_labels, self.record_units = labels, units
         return slots
 
     def _groups(self) -> list[tuple[str, str, tuple[int, ...]]]:
@@ -335,18 +339,11 @@ class Simulator:
                 raise NonFiniteValueError(f"output {p!r} is {v}", block=b, time=t)
 
     def _result(self, rows, t0, status, message) -> SimulationResult:
-        cols = self.record_labels
-        units = [self.units[i] if i < self.n_outputs else self._input_unit(i) for i in self.record]
+        cols, units = self.record_labels, self.record_units
         data = np.array(rows, dtype=float).reshape(len(rows), len(self.record))
         tt = t0 + self.h * np.arange(len(rows))
         return SimulationResult(tt, data, cols, units, status=status, message=message,
                                 info={"step_size": self.h, "method": self.method})
-
-    def _input_unit(self, slot: int) -> str:
-        for (b, i), s in self.in_slot.items():
-            if s == slot:
-                return self.diagram.blocks[b].inputs[i].unit
-        return ""
 
     @staticmethod
     def _terminate(blocks: list[Block]) -> None:

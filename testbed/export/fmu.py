@@ -421,14 +421,14 @@ def cached_fmu(filt: SafetyFilter, *, fmi_version: int = 2, step_size: float = 0
     exporter) is exported again and an unchanged one is not.  Used by the filter kinds'
     ``fmu = true`` (run a campaign's filter as its FMU).
     """
-    from testbed.filters.codegen import cache_dir
+    from testbed.native.compiler import cache_root
 
     tf = tunable_filter(filt, compiled=False)
     key = "|".join([tf.c_source_text(), ",".join(tf.input_names), ",".join(tf.tunable_names),
                     ",".join(tf.output_names), str(fmi_version), repr(step_size), __version__,
                     _exporter_fingerprint()])
     digest = hashlib.sha256(key.encode()).hexdigest()[:20]
-    target = cache_dir().parent / "filter-fmus" / f"{model_identifier(filt.name)}_{digest}.fmu"
+    target = cache_root() / "filter-fmus" / f"{model_identifier(filt.name)}_{digest}.fmu"
     if not target.is_file():
         target.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=target.parent) as tmp:

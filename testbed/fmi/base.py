@@ -112,14 +112,13 @@ class FmiInstance:
             return None
         fn, comp = self._raw(name)
         log = self.log
-        label = name
 
         def on_error(status: int, value: float) -> None:
             if status == -1:
-                raise FmiCallError(f"{label} (the FMU requested termination)", 3, log)
+                raise FmiCallError(f"{name} (the FMU requested termination)", 3, log)
             if status == -2:
-                raise FmiCallError(f"{label} (returned early at t = {value})", 3, log)
-            raise FmiCallError(label, status, log)
+                raise FmiCallError(f"{name} (returned early at t = {value})", 3, log)
+            raise FmiCallError(name, status, log)
         return ext, cast(fn, c_void_p).value, comp.value or 0, on_error
 
     def _check(self, name: str, status: int) -> None:
