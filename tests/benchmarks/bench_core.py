@@ -16,10 +16,17 @@ for both sides):
     time per step of the F-16 JSBSim block at 120 Hz through the master (one
     input written, eight outputs read and recorded) over bare
     ``FGFDMExec.run()`` calls.
+
+Also reported: ``me_step_us`` / ``me_ctypes_step_us``, the master's time per
+step of the missile FMU's Model Exchange interface (the block's RK4, one step
+per communication step) with the step-loop extension and on the ctypes path
+(``TESTBED_FASTCALL=0``), and ``step_loop_calls``, which path the other
+figures ran on.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -35,8 +42,8 @@ JSB_OUTPUTS = ["aero/alpha-deg", "aero/beta-deg", "velocities/q-rad_sec", "accel
 def _fmu_paths(tmp: Path) -> dict[str, Path]:
     from testbed.fmubuild import build_fmus
 
-    built = build_fmus(tmp, models=["point_mass", "missile"], fmi_versions=(2,), kinds=("cs",))
-    return {m: p for (m, _, _), p in built.items()}
+    built = build_fmus(tmp, models=["point_mass", "missile"], fmi_versions=(2,), kinds=("cs", "me"))
+    return {m if k == "cs" else f"{m}_me": p for (m, _, k), p in built.items()}
 
 
 def raw_fmpy_loop(path: Path, n: int, h: float) -> float:
@@ -75,6 +82,19 @@ def master_fmu(path: Path, n: int, h: float) -> float:
     return sim.timings["loop_s"] / (n + 1)
 
 
+def master_me_ctypes(path: Path, n: int, h: float) -> float:
+    """:func:`master_fmu` with the step-loop extension switched off."""
+    from testbed.native import fastcall
+
+    os.environ["TESTBED_FASTCALL"] = "0"
+    fastcall.reset()
+    try:
+        return master_fmu(path, n, h)
+    finally:
+        del os.environ["TESTBED_FASTCALL"]
+        fastcall.reset()
+
+
 def bare_jsbsim(n: int) -> float:
     import jsbsim
 
@@ -111,6 +131,8 @@ def master_jsbsim(n: int) -> float:
 
 
 def run() -> dict:
+    from testbed.native import fastcall
+
     h = 1e-3
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -121,6 +143,8 @@ def run() -> dict:
                 raw.append(raw_fmpy_loop(paths[model], N_FMU, h))
                 ours.append(master_fmu(paths[model], N_FMU, h))
             out[model] = (min(raw), min(ours))
+        me = min(master_fmu(paths["missile_me"], N_FMU // 4, h) for _ in range(3))
+        me_ctypes = min(master_me_ctypes(paths["missile_me"], N_FMU // 4, h) for _ in range(3))
     bare, blk = [], []
     for _ in range(REPEATS):
         bare.append(bare_jsbsim(N_JSB))
@@ -137,6 +161,9 @@ def run() -> dict:
         "missile_master_vs_raw_fmpy": round(m_ours / m_raw, 3),
         "bare_jsbsim_step_us": round(1e6 * r_bare, 3),
         "master_jsbsim_step_us": round(1e6 * r_blk, 3),
+        "me_step_us": round(1e6 * me, 3),
+        "me_ctypes_step_us": round(1e6 * me_ctypes, 3),
+        "step_loop_calls": fastcall.status(),
         "repeats": REPEATS,
     }
 
