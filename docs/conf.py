@@ -29,11 +29,11 @@ source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 exclude_patterns = ["_build", "**/_build"]
 myst_heading_anchors = 3
 autosummary_generate = True
-autodoc_default_options = {"members": True, "inherited-members": False, "show-inheritance": True}
+autodoc_default_options = {"members": True, "inherited-members": False, "show-inheritance": True,
+                           "ignore-module-all": True}
 autodoc_typehints = "none"
 numpydoc_show_class_members = False
 numpydoc_validation_checks: set[str] = set()
-suppress_warnings = ["myst.xref_missing", "myst.header"]
 nitpicky = False
 
 html_theme = "pydata_sphinx_theme"

@@ -14,13 +14,13 @@ project's reading:
 * every agent's reference passes through its own filter
   (:class:`FormationEBRFilter`), which keeps the agent's *reference model*
   ``d_safe`` away from every other agent's measured position, one
-  relative-degree-2 barrier per neighbour ``j``,
+  relative-degree-2 barrier per neighbour ``j``, ::
 
       h_j = |p_m - q_j| - d_safe,   H_j = n . (v_m - w_j) + gamma_1 h_j,   n = (p_m - q_j) / |p_m - q_j|,
 
   (``p_m, v_m`` the reference model's position and velocity, ``q_j, w_j`` the
   neighbour's measured position and velocity, assumed unaccelerated: the
-  filter is decentralised), with the EBR condition of the seed on each,
+  filter is decentralised), with the EBR condition of the seed on each, ::
 
       H_j' >= -gamma(e_h,j) H_j,   gamma(e) = gamma_0 exp(-eps e) + gamma_min,   e_h,j = h_j(x_m) - h_j(x_p),
 

@@ -15,7 +15,7 @@ coordinates ``z = x - x_trim`` (see :mod:`testbed.adaptive.design`)::
 With exact matching (``A_m = A_p + B Lambda theta_x*'``, ``B_m = B Lambda
 theta_r*'``, ``B Lambda theta_f*' Phi`` cancelling the regressor term) and
 ``Lambda = lam I``, ``lam > 0``, the error system is
-``e' = A_m e + B lam (theta~_x' z_p + theta~_r' (r - r_trim) + theta~_f' Phi)`` and
+``e' = A_m e + B lam (theta~_x' z_p + theta~_r' (r - r_trim) + theta~_f' Phi)`` and ::
 
     V = e' P e + lam [tr(theta~_x' Gamma_x^-1 theta~_x) + tr(theta~_r' Gamma_r^-1 theta~_r)
                        + tr(theta~_f' Gamma_f^-1 theta~_f)]

@@ -1,6 +1,6 @@
 """The robust reference filter's SOCP solved by the project's C interior-point method (``csrc/tb_socp.c``).
 
-The C engine and the exported FMU of the robust form (:mod:`testbed.adaptive.cform`) solve
+The C engine and the exported FMU of the robust form (:mod:`testbed.adaptive.cform`) solve ::
 
     min  v + rho_w eta + s_w sigma
     s.t. a' rho - c eta + sigma >= -beta,  sigma >= 0,  [lo <= rho <= hi],
@@ -82,7 +82,7 @@ class SOCPSolution:
 
 
 def solve_program(c, G, h, q: int, nl: int, *, tol: float = 1e-8, max_iter: int = 50) -> SOCPSolution:
-    """``min c'x s.t. G x + s = h, s in R+^nl x Q^q x Q^q`` with ``tb_socp.c`` (a homogeneous self-dual
+    """``min c'x`` subject to ``G x + s = h, s in R+^nl x Q^q x Q^q``, solved by ``tb_socp.c`` (a homogeneous self-dual
     interior-point method: no feasible start is needed, infeasibility is certified); ``tol``: the relative
     feasibility and gap tolerance."""
     c = np.ascontiguousarray(c, float)

@@ -1,7 +1,7 @@
 """Common structure of barrier (and Lyapunov) constraints.
 
 Every barrier, whatever its type, reduces at a given state to affine rows in
-the input,
+the input, ::
 
     a(x, p) . u  >=  b(x, p)          (one row per constraint; a has shape (m,)),
 

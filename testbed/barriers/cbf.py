@@ -6,12 +6,12 @@ constraint becomes rows ``a . u >= b`` (:mod:`testbed.barriers.base`).
 
 Zeroing CBF and HOCBF (Xiao, Cassandras & Belta survey, eqs. 3, 6 and 8;
 Autenrieb et al. slides, "HOCBF" and the missile alpha limit).  With ``r`` the
-relative degree of ``h``, found automatically,
+relative degree of ``h``, found automatically, ::
 
     psi_0 = h,   psi_i = L_f psi_{i-1} + alpha_i(psi_{i-1}),   i = 1 .. r-1,
 
 (each ``psi_i`` depends on the state only, because ``L_g psi_{i-1} = 0`` for
-``i < r``), and the constraint is ``psi_r >= 0``, i.e.
+``i < r``), and the constraint is ``psi_r >= 0``, i.e. ::
 
     L_f psi_{r-1} + L_g psi_{r-1} u + alpha_r(psi_{r-1}) >= 0,
 
@@ -147,7 +147,7 @@ class ZeroingCBF(Barrier):
 
 
 class ExponentialCBF(Barrier):
-    """Exponential CBF: ``L_f^r h + L_g L_f^{r-1} h u + K . (h, ..., L_f^{r-1} h) >= 0``.
+    """Exponential CBF: ``L_f^r h + L_g L_f^{r-1} h u + K (h, L_f h, ..., L_f^{r-1} h) >= 0``.
 
     Parameters
     ----------
@@ -339,7 +339,7 @@ class LimitCBF(Barrier):
     """HOCBF of one limit ``phi <= upper`` or ``phi >= lower`` with linear class-K gains on a shared :class:`LieChain`.
 
     With ``s = -1`` for an upper and ``s = +1`` for a lower limit ``c`` the chain is (survey eq. 6 with
-    ``alpha_i(v) = gamma_i v``; Autenrieb et al. slides, missile alpha limit)
+    ``alpha_i(v) = gamma_i v``; Autenrieb et al. slides, missile alpha limit) ::
 
         psi_0 = s (phi - c),     psi_k = psi_{k-1}' + gamma_k psi_{k-1} - m_k,   k = 1 .. r,
 

@@ -3,7 +3,7 @@
 The intersection of safe sets ``{h_1 >= 0} ∩ {h_2 >= 0} ...`` is ``{min_i h_i >= 0}``,
 but ``min`` is not differentiable where two ``h_i`` tie.  Following the
 log-sum-exp approximation used by Maiani et al. (eq. 37, after Molnar and
-Ames), we use
+Ames), we use ::
 
     h(x) = -(1/kappa) * ln( sum_i exp(-kappa * h_i(x)) ),
 

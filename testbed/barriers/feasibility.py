@@ -2,7 +2,7 @@
 
 With input bounds, a CBF row ``L_f b + L_g b u + alpha(b) >= 0`` can conflict
 with ``u_min <= u <= u_max``: near the boundary the required input may lie
-beyond the bound.  The survey's remedy is an extra barrier
+beyond the bound.  The survey's remedy is an extra barrier ::
 
     b_F(x) = L_f b(x) + alpha(b(x)) + L_g b(x) u_F  >= 0,          (eq. 10)
 

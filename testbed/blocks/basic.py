@@ -103,7 +103,7 @@ class Gain(SisoBlock):
 
 
 class Sum(PythonBlock):
-    """``y = sum_i s_i u_i`` with signs ``s_i`` in ``{+1, -1}``; inputs ``u1 .. un``.
+    """``y = sum_i s_i u_i`` with signs ``s_i`` in ``{+1, -1}``; inputs ``u1`` to ``un``.
 
     Parameters
     ----------

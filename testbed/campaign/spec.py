@@ -1,6 +1,7 @@
 """Loading a campaign file and expanding its sweep into validated run specs.
 
 Every run gets
+
 - an index (its position in the expansion, which is deterministic),
 - a stable id ``rNNNN-<hash>``: the hash covers the run's resolved config,
   so ``--resume`` never mistakes a run of an edited file for a finished one,

@@ -14,7 +14,7 @@ leading-edge flap schedule), which ``run_ic()`` does not settle; so the state
 is re-imposed and one frame is run, ``settle_frames`` times, until every FCS
 output has settled at that state.  The aerodynamic forces and moments are
 then read in body axes (``forces/fb[xz]-aero-lbs``, ``moments/[lm]-aero-lbsft``,
-about the centre of gravity) and made non-dimensional:
+about the centre of gravity) and made non-dimensional::
 
     CX = Fx / (qbar S),   CZ = Fz / (qbar S),   Cm = M / (qbar S c),   Cl = L / (qbar S b).
 
@@ -819,7 +819,7 @@ def identify_fcs(aircraft: str, *, aircraft_path: str | Path | None = None, prop
     (``command``, e.g. the F-16's ``fcs/pitch-scheduler``).  At every calibrated airspeed of ``kcas``,
     altitude of ``altitudes`` and angle of attack of ``alphas_deg`` the aircraft is placed at that state
     (pitch rate zero, the pitch trim at zero; :class:`AeroProbe`), and ``v`` is read one frame after a
-    symmetric perturbation of the stick, of alpha and of the pitch rate: the gains
+    symmetric perturbation of the stick, of alpha and of the pitch rate: the gains ::
 
         K_u = dv/d(stick),   K_alpha = dv/dalpha (the load factor's change included),   K_q = dv/dq,
 

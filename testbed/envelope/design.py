@@ -1,6 +1,6 @@
 """Pitch-axis design models of JSBSim aircraft: trim, then numerical linearization.
 
-The envelope-protection filters are designed on a short-period model
+The envelope-protection filters are designed on a short-period model ::
 
     x = [alpha - alpha0, q - q0]          (rad, rad/s)
     x' = A x + B (u - u0)                 u = pitch command (fcs/elevator-cmd-norm)

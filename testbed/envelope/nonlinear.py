@@ -464,7 +464,7 @@ def _load_samples(ed: EnvelopeDesign, axis: str) -> dict:
 
 def measured_margins(model, barrier: LimitCBF, samples: dict, *, quantile: float,
                      scale: float) -> tuple[list[float], float]:
-    """Margins ``m_1 .. m_r`` of one limit from the validation samples, and the band they apply in.
+    """Margins ``m_1`` to ``m_r`` of one limit from the validation samples, and the band they apply in.
 
     The samples (:mod:`testbed.envelope.validation`) hold the states ``x.<state>``, the measured
     parameters ``p.<param>`` and the design model's error ``e.<state> = dx_JSBSim - f - g u``, averaged

@@ -6,7 +6,7 @@ design of ``design_models.toml``.
 
 The filter sits on the pitch-command connection (pilot or autopilot ->
 ``fcs/elevator-cmd-norm``) and solves, at every step, the CBF quadratic
-program of :class:`testbed.filters.SafetyFilter`
+program of :class:`testbed.filters.SafetyFilter` ::
 
     minimize (u - u*)^2   subject to every barrier row and  u_min <= u <= u_max
 

@@ -3,7 +3,7 @@
 Plant (Ames, Grizzle & Tabuada 2014; Ames et al. 2017; the figures on which
 independent public re-implementations of the benchmark agree), state ``x = (p, v, z)``: ego
 position [m], ego speed [m/s], gap to the lead car [m]; input ``u`` the wheel
-force [N]:
+force [N]::
 
     p' = v,   v' = (u - Fr(v)) / m,   z' = v0 - v,   Fr(v) = f0 + f1 v + f2 v^2.
 

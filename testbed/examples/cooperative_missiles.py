@@ -17,7 +17,7 @@ project's reading, built from the seed's own missile (case study 1):
   stationary target, ``a* = N V lambda'`` (:class:`PNGuidance`);
 * each missile's filter is a HOCBF-QP on its own command only (decentralised),
   ``min |a - a*|^2`` s.t. ``psi_2(h_ij) >= 0`` for every other missile ``j``
-  and ``|a| <= a_max`` (the input constraint), on the design model
+  and ``|a| <= a_max`` (the input constraint), on the design model ::
 
       x' = V cos chi,  y' = V sin chi,  chi' = a / V  (own),   x_j' = V cos chi_j,  y_j' = V sin chi_j,  chi_j' = 0,
 

@@ -15,7 +15,7 @@ Per axis (dropping the index): ``x' = v``, ``v' = -D v + u + d`` with
 the damping, ``d = D w``).  The box ``x_lo <= x <= x_hi`` (width ``W``) gives
 two relative-degree-2 barriers, ``h_hi = x_hi - x`` and ``h_lo = x - x_lo``, and
 their high-order chains ``psi_hi = -v + a1 h_hi``, ``psi_lo = v + a1 h_lo``.  The
-robust conditions ``psi' >= -a2 psi`` for every admissible ``d`` are the rows
+robust conditions ``psi' >= -a2 psi`` for every admissible ``d`` are the rows ::
 
     u <= U(x, v) = a2 psi_hi + (D - a1) v - d_max,      u >= L(x, v) = -a2 psi_lo + (D - a1) v + d_max,
 

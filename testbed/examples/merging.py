@@ -18,7 +18,7 @@ the coordinator regardless of lane, and obey ``x' = v + w1``, ``v' = u + w2`` (e
 OCBF (Sec. 4).  Step 1, at arrival: the unconstrained optimum of eq. (32) with ``x(t_0) = 0``, ``x(t_m) = L``,
 free ``t_m`` and free terminal speed (Hamiltonian analysis: ``u* = a (t - t_m)`` linear, ``u*(t_m) = 0``,
 ``H(t_m) = 0``, hence ``a (v0 - a T^2 / 2) = -beta`` and ``v0 T - a T^3 / 3 = L`` with ``T = t_m - t_0``;
-:func:`unconstrained_optimum`).  Step 2, at every ``dt``: the QP
+:func:`unconstrained_optimum`).  Step 2, at every ``dt``: the QP ::
 
     min (u - u_ref)^2 + p delta^2    s.t.  the CBFs of the constraints, a CLF of v - v*(t), u_min <= u <= u_max,
 

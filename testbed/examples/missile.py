@@ -8,7 +8,7 @@ second-order tail actuator, ``builtin:missile`` in campaigns) as the plant.
 
 Nominal controller (seed, "Nonlinear Attitude Controller Design"): an outer
 angle-of-attack loop and an inner pitch-rate loop by dynamic inversion of
-the short-period model, with ``z_a = Q S / (m V)`` and ``m_a = Q S d / I_yy``:
+the short-period model, with ``z_a = Q S / (m V)`` and ``m_a = Q S d / I_yy``::
 
     alpha_c' = K_alpha (alpha_r - alpha)
     q_c      = alpha_c' - z_a (C_Z,alpha alpha + C_Z,delta delta)
@@ -26,7 +26,7 @@ attack"): ``h = alpha_max - alpha`` on the design model without actuator
 (:func:`missile_design_model`), relative degree 2 because the fin's direct
 lift ``z_a C_Z,delta delta`` is neglected in the ``alpha'`` equation (the
 seed's assumption; it is about 0.2 % of the moment path ``m_a C_M,delta``),
-so the HOCBF
+so the HOCBF ::
 
     psi_1 = h' + gamma_1 h,    psi_2 = psi_1' + gamma_2 psi_1 >= 0
 

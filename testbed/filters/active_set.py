@@ -3,7 +3,7 @@
 Problem (normal form, :mod:`testbed.filters.qp`): ``min |y|^2`` subject to
 unit rows ``c_i . y >= d_i``.  It is strictly convex, so a point is optimal
 if and only if it satisfies the KKT conditions, and the KKT conditions with
-active set ``S`` (rows linearly independent) read
+active set ``S`` (rows linearly independent) read ::
 
     y = C_S' lam,   (C_S C_S') lam = d_S,   lam >= 0,   C y >= d.
 

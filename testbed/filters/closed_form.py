@@ -1,7 +1,7 @@
 """Explicit (closed-form) safety filter for one affine row.
 
 For a single row ``a . u >= b`` and no bounds, the minimizer of
-``(u - u*)' H (u - u*)`` is (Ames et al. 2017; Maiani et al. Lemma 2, eq. 6)
+``(u - u*)' H (u - u*)`` is (Ames et al. 2017; Maiani et al. Lemma 2, eq. 6) ::
 
     u = u* + max(0, b - a . u*) H^{-1} a' / (a H^{-1} a'),
 

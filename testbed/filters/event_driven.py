@@ -7,7 +7,7 @@ reading of it, for a constraint ``b(x) >= 0`` of relative degree 1.
 
 Real system and design model.  The real dynamics are ``x' = f(x) + g(x) u + d(t)`` with ``d`` unknown; the
 design model (the survey's "adaptive affine dynamics", eq. 18) is ``f + g u`` and the unknown term is the
-model residual.  The filter estimates it at every sample from the measured state,
+model residual.  The filter estimates it at every sample from the measured state, ::
 
     d_hat_k = (x_k - x_{k-1}) / dt - f(x_{k-1}) - g(x_{k-1}) u_{k-1},
 
@@ -16,15 +16,15 @@ of the error state between the real system and eq. 18 (events 1-2 bound the erro
 derivative).
 
 Events and the QP.  At an event ``t_k`` (the first sample, and every time the survey's events fire) the
-filter fixes the bound sets
+filter fixes the bound sets ::
 
     X_k = {x : |x_i - x_i(t_k)| <= s_i},          D_k = {d : |d_j - d_hat_j(t_k)| <= eps_j},
 
-encloses, by interval arithmetic (:mod:`testbed.filters.intervals`), the CBF row over them,
+encloses, by interval arithmetic (:mod:`testbed.filters.intervals`), the CBF row over them, ::
 
     c(x, d) = L_f b(x) + dB/dx(x) d + alpha b(x)  in [c_lo, c_hi],   L_g b(x) in [a_lo, a_hi]  (per input),
 
-and solves
+and solves ::
 
     minimize (u - u_nom)' H (u - u_nom)   s.t.  a . u + c_lo >= 0  for every vertex a of [a_lo, a_hi],
                                                 u_min <= u <= u_max
@@ -198,10 +198,9 @@ class EventDrivenCBFBlock(PythonBlock):
     Ports: inputs the design-model states, its measured parameters and ``<u>_nom``; outputs the command,
     ``<u>_nom`` (echo), ``status`` (of the last solve: 0 inactive, 1 active, 2 infeasible; held between events),
     ``policy``, ``event`` (1 at a sample that solved the QP), ``n_events``, ``events_per_s`` (the mean solve rate
-so far, ``n_events`` over the time elapsed including the current sample's step), ``solve_time`` [s] (0 between
-events),
-    ``b.h`` (the barrier at the sample), ``b.margin`` (``b' + alpha b`` with the estimate ``d_hat`` and the held
-    command: ``>= 0`` while the guarantee holds), ``d_hat_<state>`` (the estimated unknown term).
+    so far, ``n_events`` over the time elapsed including the current sample's step), ``solve_time`` [s] (0 between
+    events), ``b.h`` (the barrier at the sample), ``b.margin`` (``b' + alpha b`` with the estimate ``d_hat`` and the
+    held command: ``>= 0`` while the guarantee holds), ``d_hat_<state>`` (the estimated unknown term).
 
     Parameters
     ----------

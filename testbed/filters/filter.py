@@ -3,7 +3,7 @@
 Problem solved at every step (CBF-QP, or CLF-CBF-QP with CLFs; Ames et al.
 2014/2017 as summarised by the Xiao-Cassandras-Belta survey, eq. 5, and by
 the Autenrieb et al. slides "safety filter often chosen to be a quadratic
-program"):
+program")::
 
     minimize    (u - u*)' H (u - u*) + sum_j p_j delta_j^2
     subject to  a_i(x) . u >= b_i(x)                 every CBF row

@@ -6,7 +6,7 @@ is the projection of ``y = 0`` onto an interval: every unit row ``c_i y >= d_i``
 (an envelope protection keeps the structural load factor and the stall angle
 of attack before a pitch-attitude limit), the rows carry a tier ``t_i``
 (0 = hard, higher = lower priority) and the filter solves the lexicographic
-problem tier by tier:
+problem tier by tier::
 
     I_-1 = the input bounds;
     J_t  = the intersection of the tier-t half-lines;

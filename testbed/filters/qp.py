@@ -1,6 +1,6 @@
 """The safety-filter QP, its normal form, and the backend interface.
 
-At each step the filter solves
+At each step the filter solves ::
 
     minimize    (z - z*)' H (z - z*)
     subject to  G z >= b              (CBF rows, CLF rows)
@@ -13,7 +13,7 @@ positive definite.
 Normal form (what every backend sees).  With ``H = L L'`` and
 ``z = z* + D y``, ``D = L^{-T}``, the cost is ``|y|^2`` and each constraint
 ``g . z >= beta`` becomes ``(g D) . y >= beta - g . z*``; every row is then
-divided by ``|g D|``:
+divided by ``|g D|``::
 
     minimize |y|^2   subject to   c_i . y >= d_i,   |c_i| = 1.
 

@@ -12,7 +12,7 @@ inner loops of :class:`InnerLoop` make the load factor follow its command
 with a first-order lag), state ``x = (s, h, V, gamma, phi, n)``: ground
 distance from the start [m], altitude [ft], true airspeed [ft/s], flight-path
 angle [rad], bank [rad], normal load factor [-]; inputs ``u = (n_cmd, p_cmd)``
-[-, rad/s]:
+[-, rad/s]::
 
     s' = 0.3048 V cos(gamma),      h' = V sin(gamma),
     V' = -g sin(gamma) - k_i (n^2 - 1),

@@ -5,7 +5,7 @@ the x axis, car 2 on the y axis, path coordinates ``z1``, ``z2`` (positions
 ``l1 = (z1, 0)``, ``l2 = (0, z2)``), double integrators ``z_i'' = u_i``,
 state ``x = (z1, z2, z1', z2')``; safety requirement (seed: ``rho - |l1 - l2|
 <= 0``; testbed sign) ``h = |l1 - l2| - rho >= 0``; nominal controller
-``u_nom = -k ((z1', z2') - v_cmd)`` (speed hold), and
+``u_nom = -k ((z1', z2') - v_cmd)`` (speed hold), and ::
 
     u = argmin |u - u_nom|^2  s.t.  phi' >= -alpha(phi),   phi in {H_ecbf, H_1}.
 
@@ -24,7 +24,7 @@ this case as a figure and a table of computation times only; the geometry
 here is this project's reading of an unprotected left turn: car 1 drives north
 in its lane ``l1(z1) = (w, z1)``; car 2 comes from the north in the opposite
 lane ``x = -w`` and turns left (east) on a quarter circle of radius ``R``
-centred at ``(R - w, R - w)`` into the eastbound lane ``y = -w``:
+centred at ``(R - w, R - w)`` into the eastbound lane ``y = -w``::
 
     l2(z2) = (-w, R - w - z2)                                   z2 < 0,
              (R - w - R cos(z2/R), R - w - R sin(z2/R))          0 <= z2 <= pi R / 2,

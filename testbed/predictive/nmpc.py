@@ -5,7 +5,7 @@ quadratic programs with an NMPC controller of the same horizon (MATLAB
 ``nlmpc`` + ``fmincon``, SQP limited to 8 iterations).  The seed does not give
 its cost; this module's reading is the safety-filter form of NMPC that
 corresponds to the PCBF: stay as close as possible to the nominal controller
-along the whole predicted path, subject to safety at every node,
+along the whole predicted path, subject to safety at every node, ::
 
     min_{u_0 .. u_{N-1}}  sum_k |u_k - u_nom(x_k)|^2
     s.t.  x_{k+1} = Phi(x_k, u_k)   (RK4 of x' = f(x) + g(x) u with u held, step dt),

@@ -13,14 +13,14 @@ available) that demand can leave the box and the QP is infeasible (end of
 Section 3.1, "myopic").
 
 PACBF (parameter-adaptive CBF, eqs. 11-16) with linear ``alpha_i``:
-the penalties become time-varying ``p_1(t), p_2(t) >= 0``,
+the penalties become time-varying ``p_1(t), p_2(t) >= 0``, ::
 
     psi_1 = b' + p_1 b,        psi_2 = psi_1' + p_2 psi_1 >= 0,
 
 with auxiliary dynamics ``p_1' = nu_1`` (eq. 13 with ``F_1 = 0``, ``G_1 = 1``)
 and ``p_2`` a decision variable (it is not differentiated).  Since
 ``psi_1' = L_f^2 b + L_g L_f b u + nu_1 b + p_1 L_f b``, the PACBF row of
-eq. 16/17 is affine in the decision vector ``(u, nu_1, p_2)``:
+eq. 16/17 is affine in the decision vector ``(u, nu_1, p_2)``::
 
     L_g L_f b u + b nu_1 + psi_1 p_2 >= -(L_f^2 b + p_1 L_f b).
 
@@ -36,7 +36,7 @@ always be met: the QP is feasible for any input box; forward invariance of
 RACBF (relaxation-adaptive CBF).  The survey names it as the simpler form
 of the same reference but gives no equations; this module uses the
 following reading, stated as an assumption: a relaxation ``r(t) >= 0`` with
-``r' = nu`` is subtracted in the first function,
+``r' = nu`` is subtracted in the first function, ::
 
     psi_1 = b' + k_1 b - r,    psi_2 = psi_1' + k_2 psi_1 >= 0,
 
@@ -71,7 +71,7 @@ __all__ = ["AffineRow", "PACBF", "RACBF", "hocbf_filter"]
 
 
 class AffineRow(Barrier):
-    """A constraint row ``a(x, p) . u >= b(x, p)`` given directly (bounds with a parameter, custom rows).
+    """A constraint row ``a(x, p)^T u >= b(x, p)`` given directly (bounds with a parameter, custom rows).
 
     Parameters
     ----------

@@ -18,7 +18,7 @@ Ingredients (designed per problem, Section 2.2):
   from every ``x in C \\ S`` (Assumption 1); its closed loop
   ``f0(x) = f(x) + G(x) u0(x)`` generates the escape paths ``phi0(tau, x)``.
 
-PB-CBF (Definition 2, eq. 7):
+PB-CBF (Definition 2, eq. 7)::
 
     h_P(x) = h(x) + dh(x),    dh(x) = min_{t in [0, T0(x)]} int_0^t h0'(phi0(tau, x)) dtau .
 
@@ -26,7 +26,7 @@ Since ``h0'`` is the time derivative of ``h`` along the escape path, the
 integral is ``h(phi0(t, x)) - h(x)`` and ``h_P(x) = min_{t <= T0} h(phi0(t, x))``:
 the clearance at the *critical state* ``phi0(T00, x)`` (eq. 9 defines ``T00``
 as the first minimiser).  The gradient of eq. 8 is the integral of
-``d/dtau [dh/dx(phi0) Phi0]``, i.e.
+``d/dtau [dh/dx(phi0) Phi0]``, i.e. ::
 
     dh/dx + dh_x = dh/dx(phi0(T00, x)) Phi0(T00, x),
 
@@ -37,7 +37,7 @@ dependence of ``T00`` on ``x`` drops out at an interior minimum, and at
 Condition (Theorem 1, eq. 11): ``(dh/dx + dh_x) f(x, u) + alpha(h_P) >= 0``.
 ``h_P`` is constant along the escape flow until the critical state is passed
 (``(dh/dx + dh_x) f0 = 0``), so for control-affine dynamics it reduces to
-eq. 13,
+eq. 13, ::
 
     (dh/dx + dh_x) G(x) (u - u0(x)) + alpha(h_P(x)) >= 0,
 
@@ -48,7 +48,7 @@ from forward sensitivities seeded with ``G(x)`` (exact derivatives of the
 discrete prediction, :mod:`testbed.predictive.sensitivity`), and
 :meth:`PBCBF.gradient` gives the full ``dh/dx + dh_x`` (identity seed) for
 checks.  The escape command itself always satisfies eq. 13 inside
-``C_P = {h_P >= 0}`` (the left side reduces to ``alpha(h_P)``), so the QP
+``C_P = {h_P >= 0}`` (the left side reduces to ``alpha(h_P)``), so the QP ::
 
     min (u - u_nom)' W (u - u_nom)   s.t.  eq. 13,  u in U_c
 

@@ -20,12 +20,12 @@ unsafe time (where ``h`` first crosses zero) and ``tau_1`` the time of the
 deepest violation in that first unsafe interval; if the path is safe,
 ``tau_1`` is the least-safe time and ``R(tau_1) = tau_1``.
 
-Predictive CBF ("Encoding the Predictive CBF"), in the ``h >= 0`` convention,
+Predictive CBF ("Encoding the Predictive CBF"), in the ``h >= 0`` convention, ::
 
     H_1(t, x) = h(p(tau_1; t, x)) + m(R(tau_1; t, x) - t),     m(lambda) = gamma lambda^p,
 
 safe set ``{H_1 >= 0}`` (a subset of ``{h >= 0}``: a state that is unsafe
-now has ``R = t`` and ``H_1 <= h``), and the filter
+now has ``R = t`` and ``H_1 <= h``), and the filter ::
 
     min |u - u_nom|^2   s.t.   L_f H_1 + L_g H_1 u >= -alpha H_1 ,
 

@@ -12,7 +12,7 @@ satellite simulations or other rapidly evolving systems)".
 
 Dynamics: two-body (Keplerian) motion of each satellite about a point Earth
 (``mu = 3.986004418e14 m^3/s^2``), in an Earth-centred inertial frame, with a
-thrust acceleration ``a_i`` [m/s^2] on each,
+thrust acceleration ``a_i`` [m/s^2] on each, ::
 
     r_i'' = -mu r_i / |r_i|^3 + a_i,     x = (r_1, v_1, r_2, v_2)  (12 states),  u = (a_1, a_2)  (6 inputs),
 

@@ -6,12 +6,12 @@ nominal controller for the predictive CBF of Breeden and Panagou, the escape
 controller for the prediction-based CBF of Mesbah et al.) and the derivative
 of that path with respect to the current state.
 
-Rollout.  With the classical RK4 map ``x_{k+1} = Psi(x_k)`` of step ``dt``,
+Rollout.  With the classical RK4 map ``x_{k+1} = Psi(x_k)`` of step ``dt``, ::
 
     Psi(x) = x + dt/6 (k1 + 2 k2 + 2 k3 + k4),
     k1 = F(x), k2 = F(x + dt/2 k1), k3 = F(x + dt/2 k2), k4 = F(x + dt k3),
 
-the sensitivity of the discrete path is propagated forward,
+the sensitivity of the discrete path is propagated forward, ::
 
     S_{k+1} = (dPsi/dx)(x_k) S_k,      S_0 = seed(x_0)   (shape (n, q)),
 

@@ -20,7 +20,7 @@ Seed ``pb-cbf-uam-obstacle-avoidance-mesbah-roshanian-ginchev-2026``:
   velocity, pitch and pitch rate nulled, climbing;
 * escape controller (Section 4.2, eqs. 31-37) with ``a(x) = 2 u_bar``
   (full thrust): pitch reference ``x5d = -theta0 tanh(x3/v0)`` (eq. 32:
-  tilt against the horizontal velocity), pitch-rate reference
+  tilt against the horizontal velocity), pitch-rate reference ::
 
       x6d = -(theta0/v0) sech^2(x3/v0) (a sin x5 - c x3 v) - omega0 tanh(e_theta/theta1),
 

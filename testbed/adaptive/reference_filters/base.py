@@ -89,7 +89,7 @@ def project_interval(rs: float, rows: Sequence[tuple[float, float]], lo: float =
 
 
 def project_halfspace(rs: Sequence[float], a: Sequence[float], b: float) -> tuple[list[float], float]:
-    """Minimize ``|r - r*|^2`` s.t. ``a . r >= b``: ``r = r* + max(0, b - a . r*) a / |a|^2``."""
+    """Minimize ``|r - r*|^2`` subject to ``a^T r >= b``: ``r = r* + max(0, b - a^T r*) a / |a|^2``."""
     s = b - _dot(a, rs)
     if s <= 0.0:
         return list(rs), INACTIVE
@@ -102,7 +102,7 @@ def project_halfspace(rs: Sequence[float], a: Sequence[float], b: float) -> tupl
 
 def project_box_halfspace(rs: Sequence[float], a: Sequence[float], b: float, lo: Sequence[float],
                           hi: Sequence[float]) -> tuple[list[float], float]:
-    """Minimize ``|r - r*|^2`` s.t. ``a . r >= b`` and ``lo <= r <= hi`` (exact).
+    """Minimize ``|r - r*|^2`` subject to ``a^T r >= b`` and ``lo <= r <= hi`` (exact).
 
     The KKT conditions give ``r(mu) = clip(r* + mu a, lo, hi)`` with the
     smallest ``mu >= 0`` for which the row holds; ``a . r(mu)`` is
@@ -141,7 +141,7 @@ def project_box_halfspace(rs: Sequence[float], a: Sequence[float], b: float, lo:
 
 def project_two_halfspaces(rs: Sequence[float], a1: Sequence[float], b1: float, a2: Sequence[float], b2: float
                            ) -> tuple[list[float], float]:
-    """Minimize ``|r - r*|^2`` s.t. ``a1 . r >= b1`` and ``a2 . r >= b2`` (the KKT cases in closed form)."""
+    """Minimize ``|r - r*|^2`` subject to ``a1^T r >= b1`` and ``a2^T r >= b2`` (the KKT cases in closed form)."""
     s1 = b1 - _dot(a1, rs)
     s2 = b2 - _dot(a2, rs)
     if s1 <= 0.0 and s2 <= 0.0:
@@ -195,7 +195,7 @@ def _solve_small(G: list[list[float]], rhs: list[float]) -> list[float] | None:
 
 
 def project_polytope(rs: Sequence[float], rows: Sequence[Row]) -> tuple[list[float], float]:
-    """Minimize ``|r - r*|^2`` s.t. ``a_i . r >= b_i`` by enumerating active sets of size <= dim (exact).
+    """Minimize ``|r - r*|^2`` subject to ``a_i^T r >= b_i`` by enumerating active sets of size <= dim (exact).
 
     The problem is strictly convex, so the first active set whose KKT point is
     feasible with non-negative multipliers is the optimum.  Meant for the few

@@ -115,7 +115,7 @@ class EBRParams(_Strict):
 
 
 class EBSBParams(_Strict):
-    """Parameters of form 'ebsb': Delta_ebsb = kappa (gamma |e| + d|e|/dt) + delta (see EBSBFilter)."""
+    """Parameters of form 'ebsb': ``Delta_ebsb = kappa (gamma |e| + d|e|/dt) + delta`` (see EBSBFilter)."""
 
     kappa: float | None = Field(None, gt=0, description="Bound of |grad H| (default the barrier's L1): "
                                                         "requirement h(x_m) >= kappa |e_x| of the seed.")

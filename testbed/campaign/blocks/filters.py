@@ -144,7 +144,7 @@ def _plant(model_name: str):
     return factory
 
 
-#: design models by name: factory(**model_options) -> DesignModel
+#: design models by name: ``factory(**model_options) -> DesignModel``
 DESIGN_MODELS: dict[str, Callable] = {"acc": _acc, "missile_sp": _missile, "linear": _linear, "expr": _expr,
                                       "point_mass": _plant("point_mass"), "uam": _plant("uam"),
                                       "missile": _plant("missile")}

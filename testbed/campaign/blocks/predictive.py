@@ -372,7 +372,7 @@ class IntersectionECBFConfig(BlockConfigBase):
 
 @register
 class InterventionMonitorConfig(BlockConfigBase):
-    """First activation time, running max |u - u_nom| and int |u - u_nom|^2 dt of a filter.
+    """First activation time, running ``max |u - u_nom|`` and ``int |u - u_nom|^2 dt`` of a filter.
 
     Inputs status, u1..um, u1_nom..um_nom; outputs t_first [s], dev_max, effort.
     """
