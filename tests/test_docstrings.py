@@ -9,7 +9,10 @@ defines itself.  A docstring passes when
   asks; ``self``/``cls`` aside) is listed under Parameters (or Attributes, for a dataclass), and no listed
   parameter is missing from the signature.
 
-A method that overrides a documented method of a base class inherits its docstring (``inspect.getdoc``).  The
+A method that overrides a method of a base class inherits its docstring when it has none (``inspect.getdoc``)
+and, when it has one, the parameters the base method documents: an override documents what differs.  In the
+same way a class's constructor parameters may be documented by a base class of the package (``name``, ``inputs``
+and ``outputs`` of every block by :class:`~testbed.core.block.Block`).  The
 fields of a campaign-file model (a pydantic model of :mod:`testbed.campaign.schema` and the kinds' configs) are
 documented by their ``Field(description=...)``, which the campaign-file reference prints: such a class needs its
 docstring only.
@@ -71,8 +74,39 @@ def _documented(doc) -> set[str]:
     return names
 
 
-def problems(obj, kind: str) -> list[str]:
-    """What keeps ``obj``'s docstring from being a numpydoc docstring (empty when it is one)."""
+def _base_documented(owner, name: str) -> set[str]:
+    from numpydoc.docscrape import NumpyDocString
+
+    names: set[str] = set()
+    for base in (owner.__mro__[1:] if owner is not None else ()):
+        meth = vars(base).get(name)
+        doc = getattr(meth, "__doc__", None)
+        if doc:
+            try:
+                names |= _documented(NumpyDocString(inspect.cleandoc(doc)))
+            except Exception:
+                pass
+    return names
+
+
+def problems(obj, kind: str, owner=None) -> list[str]:
+    """What keeps ``obj``'s docstring from being a numpydoc docstring (empty when it is one).
+
+    Parameters
+    ----------
+    obj : class, function or property
+        The definition checked.
+    kind : {"class", "function", "property"}
+        What ``obj`` is (a method is a function).
+    owner : type, optional
+        The class that defines ``obj`` when it is a method: the parameters documented by the methods it
+        overrides count as documented.
+
+    Returns
+    -------
+    list of str
+        One message per problem.
+    """
     from numpydoc.docscrape import NumpyDocString
 
     text = inspect.getdoc(obj)
@@ -97,9 +131,14 @@ def problems(obj, kind: str) -> list[str]:
         names = _documented(doc)
         if "__init__" in vars(obj) and obj.__init__.__doc__:
             names |= _documented(NumpyDocString(inspect.cleandoc(obj.__init__.__doc__)))
+        for base in obj.__mro__[1:]:
+            if base.__module__.startswith("testbed") and base.__doc__:
+                names |= _documented(NumpyDocString(inspect.cleandoc(base.__doc__)))
     else:
         sig_params = _params(obj)
         names = _documented(doc)
+        if owner is not None:
+            names |= _base_documented(owner, obj.__name__)
     missing = [p for p in sig_params if p not in names and p.lstrip("*") not in names]
     if missing:
         out.append(f"parameters not documented: {', '.join(missing)}")
@@ -113,28 +152,28 @@ def problems(obj, kind: str) -> list[str]:
 
 
 @cache
-def public_definitions() -> dict[str, tuple[object, str]]:
-    """``qualified name -> (object, kind)`` for every public class, function, method and property."""
-    found: dict[str, tuple[object, str]] = {}
+def public_definitions() -> dict[str, tuple[object, str, type | None]]:
+    """``qualified name -> (object, kind, owner class)`` for every public class, function, method and property."""
+    found: dict[str, tuple[object, str, type | None]] = {}
     for mod in _modules():
         for name, obj in vars(mod).items():
             if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
                 continue
             if inspect.isfunction(obj):
-                found[f"{mod.__name__}.{name}"] = (obj, "function")
+                found[f"{mod.__name__}.{name}"] = (obj, "function", None)
             elif inspect.isclass(obj):
-                found[f"{mod.__name__}.{name}"] = (obj, "class")
+                found[f"{mod.__name__}.{name}"] = (obj, "class", None)
                 if _is_pydantic(obj) or issubclass(obj, BaseException):
                     continue
                 for mname, m in vars(obj).items():
                     if mname.startswith("_"):
                         continue
                     if isinstance(m, property):
-                        found[f"{mod.__name__}.{name}.{mname}"] = (m, "property")
+                        found[f"{mod.__name__}.{name}.{mname}"] = (m, "property", obj)
                     elif isinstance(m, (staticmethod, classmethod)):
-                        found[f"{mod.__name__}.{name}.{mname}"] = (getattr(obj, mname), "function")
+                        found[f"{mod.__name__}.{name}.{mname}"] = (getattr(obj, mname), "function", obj)
                     elif inspect.isfunction(m):
-                        found[f"{mod.__name__}.{name}.{mname}"] = (getattr(obj, mname), "function")
+                        found[f"{mod.__name__}.{name}.{mname}"] = (getattr(obj, mname), "function", obj)
     return found
 
 
@@ -147,8 +186,8 @@ def _allowlist() -> set[str]:
 @cache
 def failures() -> dict[str, list[str]]:
     out = {}
-    for name, (obj, kind) in public_definitions().items():
-        p = problems(obj, kind)
+    for name, (obj, kind, owner) in public_definitions().items():
+        p = problems(obj, kind, owner)
         if p:
             out[name] = p
     return out

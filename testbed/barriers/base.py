@@ -74,10 +74,24 @@ class BuiltBarrier:
 
     @property
     def rows(self) -> int:
+        """Number of QP rows the barrier contributes (1)."""
         return self.A.size1()
 
     def evaluate(self, x, p=()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Numerical ``(A, b, logs)`` at a state (reference path, slow: ~30 us)."""
+        """Numerical ``(A, b, logs)`` at a state (reference path, slow: ~30 us).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
+        p : array_like, shape (k,)
+            The model's parameters (default none).
+
+        Returns
+        -------
+        tuple of ndarray
+            The row ``A`` (1, m) and right-hand side ``b`` (1,) of ``A u >= b``, and the logged values.
+        """
         A, b, logs = self.function(np.asarray(x, float), np.asarray(p, float))
         return np.array(A, float), np.array(b, float).ravel(), np.array(logs, float).ravel()
 
@@ -99,6 +113,18 @@ class Barrier:
         self.name = name
 
     def build(self, model: DesignModel) -> BuiltBarrier:
+        """Build the QP row of this barrier on a design model (symbolic, once per filter).
+
+        Parameters
+        ----------
+        model : DesignModel
+            The control-affine model ``x' = f(x, p) + g(x, p) u`` the barrier is written on.
+
+        Returns
+        -------
+        BuiltBarrier
+            The row ``A(x, p) u >= b(x, p)`` as casadi expressions, its relative degree and logged values.
+        """
         raise NotImplementedError
 
     def _finish(self, model: DesignModel, kind: str, r: int, a: ca.SX, b: ca.SX, log_names, logs,
@@ -125,4 +151,5 @@ class Barrier:
                             info or {})
 
     def describe(self) -> str:
+        """The barrier's type and name."""
         return f"{type(self).__name__} {self.name!r}"

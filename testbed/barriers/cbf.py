@@ -311,7 +311,18 @@ class LieChain:
         self._cache: dict[int, dict] = {}
 
     def build(self, model: DesignModel) -> dict:
-        """``{"r", "phi": [phi_0..phi_{r-1}], "lf": L_f phi_{r-1}, "lg": L_g phi_{r-1}, "grad": [dphi_j/dx]}``."""
+        """``{"r", "phi": [phi_0..phi_{r-1}], "lf": L_f phi_{r-1}, "lg": L_g phi_{r-1}, "grad": [dphi_j/dx]}``.
+
+        Parameters
+        ----------
+        model : DesignModel
+            The design model (the chain is cached per model).
+
+        Returns
+        -------
+        dict
+            The relative degree ``r`` and the casadi expressions of the chain.
+        """
         key = id(model)
         if key in self._cache and self._cache[key]["model"] is model:
             return self._cache[key]
@@ -404,7 +415,18 @@ class LimitCBF(Barrier):
         self.margin_band = margin_band
 
     def coefficients(self, r: int) -> list[tuple[np.ndarray, float]]:
-        """``(a_k, b_k)`` of ``psi_k = a_k . (phi_0 .. phi_k) + b_k`` for ``k = 0 .. r``."""
+        """``(a_k, b_k)`` of ``psi_k = a_k . (phi_0 .. phi_k) + b_k`` for ``k = 0 .. r``.
+
+        Parameters
+        ----------
+        r : int
+            Relative degree of the limited quantity.
+
+        Returns
+        -------
+        list of tuple
+            ``r + 1`` pairs: ``a_k`` an array of shape (k + 1,), ``b_k`` a float.
+        """
         gains = self.gains * r if len(self.gains) == 1 else self.gains
         if len(gains) != r:
             raise ConfigurationError(f"barrier {self.name!r}: relative degree is {r}, got {len(self.gains)} gains")

@@ -39,6 +39,7 @@ class ClassK:
         raise NotImplementedError
 
     def describe(self) -> str:
+        """The function in words, with its gains, for messages and reports."""
         return type(self).__name__
 
 
@@ -59,6 +60,11 @@ class Linear(ClassK):
 
     ``gamma`` may also be a tunable parameter symbol of the design model (``model["b.gamma1"]``,
     see :meth:`DesignModel.with_parameters`); its value must then stay positive.
+
+    Parameters
+    ----------
+    gamma : float or casadi.SX
+        Gain ``> 0``, in 1/s for a barrier of the state's unit per second.
     """
 
     def __init__(self, gamma) -> None:
@@ -120,6 +126,8 @@ class ExtendedClassK(ClassK):
     fn : callable
         ``fn(s)`` on SX and floats, for example ``lambda s: 2 * ca.atan(s)``
         (casadi functions accept floats too).
+    name : str
+        How :meth:`describe` names the function.
     smoothness : float
         Continuous derivatives the user vouches for (default analytic).
     check_range : float
@@ -156,7 +164,17 @@ class ExtendedClassK(ClassK):
 
 
 def as_class_k(a) -> ClassK:
-    """Accept a :class:`ClassK` or a positive number (meaning :class:`Linear`)."""
+    """Accept a :class:`ClassK` or a positive number (meaning :class:`Linear`).
+
+    Parameters
+    ----------
+    a : ClassK or float
+        The function, or the gain of a linear one.
+
+    Returns
+    -------
+    ClassK
+    """
     if isinstance(a, ClassK):
         return a
     if isinstance(a, (int, float)) and not isinstance(a, bool):

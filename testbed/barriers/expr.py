@@ -120,6 +120,22 @@ def parse_expression(text: str, symbols: Mapping[str, ca.SX], constants: Mapping
 
 def model_expression(model, text: str, constants: Mapping[str, float] | None = None, *,
                      what: str = "expression") -> ca.SX:
-    """:func:`parse_expression` with the states and parameters of a :class:`DesignModel`."""
+    """:func:`parse_expression` with the states and parameters of a :class:`DesignModel`.
+
+    Parameters
+    ----------
+    model : DesignModel
+        Its state and parameter names are the expression's variables.
+    text : str
+        The expression, e.g. ``"z - 1.8 * v"``.
+    constants : mapping of str to float, optional
+        Further names with fixed values.
+    what : str
+        What the expression is, for error messages.
+
+    Returns
+    -------
+    casadi.SX
+    """
     symbols = {n: model[n] for n in (*model.state_names, *model.param_names)}
     return parse_expression(text, symbols, constants, what=what)

@@ -64,7 +64,17 @@ class FeasibilityCBF(Barrier):
         self.base, self.corner, self.alpha = base, corner, alpha
 
     def feasibility_function(self, model: DesignModel) -> ca.SX:
-        """``b_F(x, p)`` of eq. (10), scalar SX."""
+        """``b_F(x, p)`` of eq. (10), scalar SX.
+
+        Parameters
+        ----------
+        model : DesignModel
+            The design model.
+
+        Returns
+        -------
+        casadi.SX
+        """
         built = self.base.build(model)
         if isinstance(self.corner, str):
             if self.corner not in ("min", "max"):

@@ -24,17 +24,56 @@ from testbed.core.errors import ConfigurationError
 
 
 def lie_f(model: DesignModel, h: ca.SX) -> ca.SX:
-    """``L_f h``, scalar SX."""
+    """``L_f h``, scalar SX.
+
+    Parameters
+    ----------
+    model : DesignModel
+        The control-affine model ``x' = f + g u``.
+    h : casadi.SX
+        A scalar function of the model's symbols ``(x, p)``.
+
+    Returns
+    -------
+    casadi.SX
+    """
     return ca.mtimes(ca.jacobian(h, model.x), model.f)
 
 
 def lie_g(model: DesignModel, h: ca.SX) -> ca.SX:
-    """``L_g h``, SX of shape (1, m)."""
+    """``L_g h``, SX of shape (1, m).
+
+    Parameters
+    ----------
+    model : DesignModel
+        The control-affine model ``x' = f + g u``.
+    h : casadi.SX
+        A scalar function of the model's symbols ``(x, p)``.
+
+    Returns
+    -------
+    casadi.SX
+    """
     return ca.densify(ca.mtimes(ca.jacobian(h, model.x), model.g))
 
 
 def lie_f_k(model: DesignModel, h: ca.SX, k: int) -> list[ca.SX]:
-    """``[h, L_f h, ..., L_f^k h]``."""
+    """``[h, L_f h, ..., L_f^k h]``.
+
+    Parameters
+    ----------
+    model : DesignModel
+        The control-affine model ``x' = f + g u``.
+    h : casadi.SX
+        A scalar function of the model's symbols ``(x, p)``.
+    k : int
+        Highest order.
+
+    Returns
+    -------
+    list of casadi.SX
+        ``k + 1`` expressions.
+    """
     out = [h]
     for _ in range(k):
         out.append(lie_f(model, out[-1]))
@@ -46,6 +85,8 @@ def is_identically_zero(model: DesignModel, phi: ca.SX, samples: int = 64, tol: 
 
     Parameters
     ----------
+    model : DesignModel
+        The control-affine model.
     phi : casadi.SX
         Scalar function of ``(x, p)``.
     samples : int
@@ -74,6 +115,17 @@ def is_identically_zero(model: DesignModel, phi: ca.SX, samples: int = 64, tol: 
 def relative_degree(model: DesignModel, h: ca.SX, *, max_degree: int | None = None, samples: int = 64,
                     tol: float = 1e-10) -> int:
     """Relative degree of ``h`` with respect to the model.
+
+    Parameters
+    ----------
+    model : DesignModel
+        The control-affine model ``x' = f + g u``.
+    h : casadi.SX
+        A scalar function of the model's symbols ``(x, p)``.
+    max_degree : int, optional
+        Highest degree tried (default the state dimension ``n``).
+    samples, tol : int, float
+        As in :func:`is_identically_zero`.
 
     Returns
     -------

@@ -240,7 +240,17 @@ class DesignModel:
             self.param_values[self.param_names.index(n)] = v
 
     def resolve(self, e: ca.SX) -> ca.SX:
-        """``e`` with every derived parameter replaced by its expression (identity without derived ones)."""
+        """``e`` with every derived parameter replaced by its expression (identity without derived ones).
+
+        Parameters
+        ----------
+        e : casadi.SX
+            An expression in the model's symbols.
+
+        Returns
+        -------
+        casadi.SX
+        """
         if not self.derived:
             return e
         return ca.substitute(e, self._derived_sym, self._derived_expr)
@@ -414,6 +424,18 @@ class DesignModel:
 
         ``e`` is an SX expression in the model's symbols, a number, or a
         callable taking the model, ``lambda m: m["z"] - 1.8 * m["v"]``.
+
+        Parameters
+        ----------
+        e : casadi.SX, callable or float
+            The expression.
+        what : str
+            What it is, for error messages.
+
+        Returns
+        -------
+        casadi.SX
+            Scalar.
         """
         if callable(e) and not isinstance(e, (ca.SX, ca.DM, ca.MX)):
             e = e(self)
@@ -424,15 +446,40 @@ class DesignModel:
         return e
 
     def function(self, e: ca.SX, name: str = "fn") -> ca.Function:
-        """A casadi Function ``(x, p) -> e``."""
+        """A casadi Function ``(x, p) -> e``.
+
+        Parameters
+        ----------
+        e : casadi.SX
+            The expression.
+        name : str
+            The function's name.
+
+        Returns
+        -------
+        casadi.Function
+        """
         return ca.Function(name, [self.x, self.p], [ca.densify(e)])
 
     def sample_states(self, count: int, rng: np.random.Generator | None = None) -> np.ndarray:
-        """Uniform samples in :attr:`sample_box`, shape ``(count, n)``."""
+        """Uniform samples in :attr:`sample_box`, shape ``(count, n)``.
+
+        Parameters
+        ----------
+        count : int
+            Number of samples.
+        rng : numpy.random.Generator, optional
+            Default a generator with a fixed seed (deterministic relative degrees).
+
+        Returns
+        -------
+        ndarray, shape (count, n)
+        """
         rng = rng if rng is not None else np.random.default_rng(12345)
         lo, hi = self.sample_box
         return lo + (hi - lo) * rng.random((count, self.n))
 
     def describe(self) -> str:
+        """The model's name, states, inputs and parameters in one line."""
         return (f"DesignModel {self.name!r}: states {list(self.state_names)}, inputs {list(self.input_names)}, "
                 f"parameters {list(self.param_names)}")

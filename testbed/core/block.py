@@ -192,6 +192,18 @@ class Block:
 
     # -- structure ---------------------------------------------------------
     def input_index(self, port: str) -> int:
+        """The position of input ``port`` among the block's input ports.
+
+        Parameters
+        ----------
+        port : str
+            Port name.
+
+        Returns
+        -------
+        int
+            Index into :attr:`inputs`; a :class:`ConfigurationError` naming the ports when there is no such input.
+        """
         try:
             return self._in_index[port]
         except KeyError:
@@ -200,6 +212,18 @@ class Block:
             ) from None
 
     def output_index(self, port: str) -> int:
+        """The position of output ``port`` among the block's output ports.
+
+        Parameters
+        ----------
+        port : str
+            Port name.
+
+        Returns
+        -------
+        int
+            Index into :attr:`outputs`; a :class:`ConfigurationError` naming the ports when there is no such output.
+        """
         try:
             return self._out_index[port]
         except KeyError:
@@ -219,25 +243,66 @@ class Block:
 
     # -- lifecycle ---------------------------------------------------------
     def setup(self, ctx: RunContext) -> None:
-        """Allocate resources for one run (load models, open files)."""
+        """Allocate resources for one run (load models, open files).
+
+        Parameters
+        ----------
+        ctx : RunContext
+            The run's interval, the block's step [s] and its working directory.
+        """
 
     def initialize(self, t0: float) -> None:
-        """Bring the block to its initial state at ``t0``; inputs are set first."""
+        """Bring the block to its initial state at ``t0``; inputs are set first.
+
+        Parameters
+        ----------
+        t0 : float
+            Start time [s].
+        """
 
     def input_setter(self, which: tuple[int, ...]) -> Setter:
         """Return a function that sets the inputs ``which`` from a value sequence.
 
         The sequence holds every value of those ports in order (one per
         element of a vector port).
+
+        Parameters
+        ----------
+        which : tuple of int
+            Input port indices, in the order of the values the setter receives.
+
+        Returns
+        -------
+        callable
+            ``setter(values)`` with ``values`` a sequence of floats, one per element of those ports.
         """
         raise NotImplementedError
 
     def output_getter(self, which: tuple[int, ...]) -> Getter:
-        """Return a function of time that returns the outputs ``which`` (every element, in order)."""
+        """Return a function of time that returns the outputs ``which`` (every element, in order).
+
+        Parameters
+        ----------
+        which : tuple of int
+            Output port indices.
+
+        Returns
+        -------
+        callable
+            ``getter(t)`` with ``t`` in seconds, returning a sequence of floats, one per element of those ports.
+        """
         raise NotImplementedError
 
     def do_step(self, t: float, h: float) -> None:
-        """Advance the block from ``t`` to ``t + h`` with inputs held."""
+        """Advance the block from ``t`` to ``t + h`` with inputs held.
+
+        Parameters
+        ----------
+        t : float
+            Time at the start of the step [s].
+        h : float
+            Step length [s].
+        """
 
     def terminate(self) -> None:
         """Release resources; called once, also after an error."""
@@ -255,7 +320,15 @@ class Block:
         return {}
 
     def set_input_default(self, port: str, value: float) -> None:
-        """Give input ``port`` the value it holds while unconnected (its :attr:`Port.start`)."""
+        """Give input ``port`` the value it holds while unconnected (its :attr:`Port.start`).
+
+        Parameters
+        ----------
+        port : str
+            Input port name.
+        value : float
+            The value, in the port's unit.
+        """
         import dataclasses
 
         i = self.input_index(port)
@@ -264,6 +337,7 @@ class Block:
         self.inputs = tuple(ports)
 
     def describe(self) -> str:
+        """One line naming the block and its type, for error messages and listings."""
         return f"{type(self).__name__} {self.name!r}"
 
 
@@ -275,6 +349,12 @@ class PythonBlock(Block):
 
     Parameters
     ----------
+    name : str
+        Block name, unique in a diagram.
+    inputs, outputs : sequence of Port or str
+        Port declarations, in the order of ``u`` and of the values :meth:`outputs_at` returns.
+    step_size : float, optional
+        The block's own step [s]; ``None`` means the communication step.
     feedthrough : bool
         Whether outputs depend on inputs at the same instant.  A controller
         or filter usually does; a source or a discrete state-space block with
@@ -299,11 +379,34 @@ class PythonBlock(Block):
         return {j: deps for j in range(len(self.outputs))}
 
     def outputs_at(self, t: float, u: list[float]) -> Sequence[float]:
-        """Return all outputs at ``t`` given inputs ``u``."""
+        """Return all outputs at ``t`` given inputs ``u``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        u : list of float
+            Every input value, in input-port order (one per element of a vector port).
+
+        Returns
+        -------
+        sequence of float
+            Every output value, in output-port order.
+        """
         raise NotImplementedError
 
     def update(self, t: float, h: float, u: list[float]) -> None:
-        """Advance internal state from ``t`` to ``t + h`` (inputs held at ``u``)."""
+        """Advance internal state from ``t`` to ``t + h`` (inputs held at ``u``).
+
+        Parameters
+        ----------
+        t : float
+            Time at the start of the step [s].
+        h : float
+            Step length [s].
+        u : list of float
+            The inputs, held over the step.
+        """
 
     def input_setter(self, which: tuple[int, ...]) -> Setter:
         u = self.u

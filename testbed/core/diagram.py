@@ -25,7 +25,17 @@ from testbed.core.valuetypes import connection_error
 
 @dataclass(frozen=True)
 class Connection:
-    """A wire from ``src_block.src_port`` (an output) to ``dst_block.dst_port`` (an input)."""
+    """A wire from ``src_block.src_port`` (an output) to ``dst_block.dst_port`` (an input).
+
+    Parameters
+    ----------
+    src_block, src_port : str
+        The block and output port that drive the wire.
+    dst_block, dst_port : str
+        The block and input port it feeds.
+    scale, offset : float
+        Unit conversion: the input receives ``scale * output + offset`` (1 and 0 when the units agree).
+    """
 
     src_block: str
     src_port: str
@@ -36,10 +46,12 @@ class Connection:
 
     @property
     def src(self) -> str:
+        """The output address, ``"block.port"``."""
         return f"{self.src_block}.{self.src_port}"
 
     @property
     def dst(self) -> str:
+        """The input address, ``"block.port"``."""
         return f"{self.dst_block}.{self.dst_port}"
 
     def __str__(self) -> str:
@@ -47,7 +59,18 @@ class Connection:
 
 
 def split_address(address: str) -> tuple[str, str]:
-    """Split ``"block.port"`` at the first dot (port names may contain dots or slashes)."""
+    """Split ``"block.port"`` at the first dot (port names may contain dots or slashes).
+
+    Parameters
+    ----------
+    address : str
+        A port address, ``"block.port"``.
+
+    Returns
+    -------
+    tuple of str
+        ``(block, port)``; a :class:`ConfigurationError` when either part is missing.
+    """
     block, sep, port = address.partition(".")
     if not sep or not block or not port:
         raise ConfigurationError(f"port address {address!r} must look like 'block.port'")
@@ -55,7 +78,13 @@ def split_address(address: str) -> tuple[str, str]:
 
 
 class Diagram:
-    """A set of named blocks and connections between their ports."""
+    """A set of named blocks and connections between their ports.
+
+    Parameters
+    ----------
+    blocks : iterable of Block
+        Blocks to add now (more with :meth:`add`); names must be unique.
+    """
 
     def __init__(self, blocks: Iterable[Block] = ()) -> None:
         self.blocks: dict[str, Block] = {}
@@ -65,12 +94,36 @@ class Diagram:
 
     # -- building ----------------------------------------------------------
     def add(self, block: Block) -> Block:
+        """Add a block; its name must be new to the diagram.
+
+        Parameters
+        ----------
+        block : Block
+            The block.
+
+        Returns
+        -------
+        Block
+            The same block, for chaining.
+        """
         if block.name in self.blocks:
             raise ConfigurationError(f"diagram already has a block named {block.name!r}")
         self.blocks[block.name] = block
         return block
 
     def block(self, name: str) -> Block:
+        """The block called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            Block name.
+
+        Returns
+        -------
+        Block
+            The block; a :class:`ConfigurationError` listing the blocks when there is none of that name.
+        """
         try:
             return self.blocks[name]
         except KeyError:
@@ -124,6 +177,18 @@ class Diagram:
         return conn
 
     def disconnect(self, dst: str) -> Connection:
+        """Remove the connection that feeds input ``dst``.
+
+        Parameters
+        ----------
+        dst : str
+            Input address, ``"block.port"``.
+
+        Returns
+        -------
+        Connection
+            The removed connection; a :class:`ConfigurationError` when the input is not connected.
+        """
         db, dp = split_address(dst)
         for i, c in enumerate(self.connections):
             if c.dst_block == db and c.dst_port == dp:
@@ -248,6 +313,7 @@ class Diagram:
         return label
 
     def describe(self) -> str:
+        """The blocks and connections, one connection a line."""
         lines = [f"blocks: {', '.join(b.describe() for b in self.blocks.values())}"]
         lines += [f"  {c}" for c in self.connections]
         return "\n".join(lines)

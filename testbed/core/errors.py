@@ -35,6 +35,11 @@ class AlgebraicLoopError(ConfigurationError):
 class SimulationError(TestbedError):
     """A block failed during a run.
 
+    Parameters
+    ----------
+    message : str
+        What went wrong; the block and the time are prefixed to it.
+
     Attributes
     ----------
     block : str

@@ -26,10 +26,34 @@ FORMATS = ("csv", "parquet")
 
 
 def header(columns: Sequence[str], units: Sequence[str]) -> list[str]:
+    """The column headers of a time-series file: ``time [s]``, then ``name [unit]`` (``name`` when unitless).
+
+    Parameters
+    ----------
+    columns, units : sequence of str
+        Recorded signal names and their units, of equal length.
+
+    Returns
+    -------
+    list of str
+        ``len(columns) + 1`` headers.
+    """
     return ["time [s]"] + [f"{c} [{u}]" if u else c for c, u in zip(columns, units)]
 
 
 def split_header(names: Sequence[str]) -> tuple[list[str], list[str]]:
+    """The inverse of :func:`header`: ``name [unit]`` headers split into names and units.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Column headers.
+
+    Returns
+    -------
+    tuple of list of str
+        ``(columns, units)``, a unit ``""`` where the header has none.
+    """
     cols, units = [], []
     for h in names:
         name, _, unit = h.partition(" [")
@@ -47,9 +71,35 @@ class MemoryRecorder:
         self.rows: list[list[float]] = []
 
     def flush(self, rows: list[list[float]], first: int) -> None:  # pragma: no cover - chunk 0
+        """Never called (``chunk = 0``): a memory recorder keeps every row.
+
+        Parameters
+        ----------
+        rows : list of list of float
+            Samples.
+        first : int
+            Index of the first.
+        """
         raise AssertionError("a memory recorder is never flushed")
 
     def result(self, rows, t0: float, h: float, columns, units, **kw) -> SimulationResult:
+        """The run's result from every recorded row.
+
+        Parameters
+        ----------
+        rows : list of list of float
+            One row per communication point, ``len(columns)`` values each.
+        t0, h : float
+            Start time and communication step [s]: sample ``k`` is at ``t0 + k h``.
+        columns, units : sequence of str
+            Signal names and units.
+        **kw
+            ``status``, ``message`` and ``info`` of the :class:`SimulationResult`.
+
+        Returns
+        -------
+        SimulationResult
+        """
         data = np.array(rows, dtype=float).reshape(len(rows), len(columns))
         return SimulationResult(t0 + h * np.arange(len(rows)), data, list(columns), list(units), **kw)
 
@@ -147,10 +197,27 @@ class FileRecorder:
         self._closed = False
 
     def start(self, t0: float, h: float) -> None:
+        """Begin a run: sample ``k`` is at ``t0 + k h``.
+
+        Parameters
+        ----------
+        t0, h : float
+            Start time and communication step [s].
+        """
         self._t0, self._h = float(t0), float(h)
 
     def flush(self, rows: list[list[float]], first: int, *, last: bool = False) -> None:
-        """Write ``rows`` (sample ``first`` onwards; with ``last``, the run's final sample is among them)."""
+        """Write ``rows`` (sample ``first`` onwards; with ``last``, the run's final sample is among them).
+
+        Parameters
+        ----------
+        rows : list of list of float
+            Consecutive samples, one value per recorded column.
+        first : int
+            Index of the first of them among the run's communication points.
+        last : bool
+            Whether the run's final sample is the last row (always kept, whatever ``every``).
+        """
         if not rows:
             return
         k = np.arange(first, first + len(rows))
@@ -163,6 +230,25 @@ class FileRecorder:
             p.write(table)
 
     def result(self, rows, t0: float, h: float, columns, units, *, first: int = 0, **kw) -> FileResult:
+        """Write the remaining ``rows``, close the files and return a result that reads them.
+
+        Parameters
+        ----------
+        rows : list of list of float
+            The samples not yet written.
+        t0, h : float
+            Start time and communication step [s] (set by :meth:`start`; kept for the recorder protocol).
+        columns, units : sequence of str
+            Signal names and units (those given at construction).
+        first : int
+            Index of the first of ``rows`` among the run's communication points.
+        **kw
+            ``status``, ``message`` and ``info`` of the :class:`FileResult`.
+
+        Returns
+        -------
+        FileResult
+        """
         self.flush(rows, first, last=True)
         for p in self.parts:
             p.close()
@@ -174,6 +260,17 @@ class FileResult:
     """A :class:`SimulationResult` whose samples stay in the files a :class:`FileRecorder` wrote.
 
     A column is read (and kept) when it is first asked for; :attr:`data` reads them all.
+
+    Parameters
+    ----------
+    paths : sequence of Path
+        The files (``.csv`` or ``.parquet``), each with a ``time [s]`` column first.
+    fmt : {"csv", "parquet"}
+        Their format.
+    status, message : str
+        How the run ended, as in :class:`SimulationResult`.
+    info : dict, optional
+        Run metadata.
     """
 
     def __init__(self, paths: Sequence[Path], fmt: str, *, status: str = "completed", message: str = "",
@@ -199,6 +296,7 @@ class FileResult:
 
     @property
     def time(self) -> np.ndarray:
+        """Sample times [s], shape ``(n,)``."""
         return self._column(0, 0)
 
     def __getitem__(self, column: str) -> np.ndarray:
@@ -212,9 +310,11 @@ class FileResult:
 
     @property
     def data(self) -> np.ndarray:
+        """Every column, shape ``(n, len(columns))``, in :attr:`columns` order."""
         return np.column_stack([self[c] for c in self.columns]) if self.columns else np.empty((len(self.time), 0))
 
     def header(self) -> list[str]:
+        """The file headers, ``time [s]`` then ``name [unit]`` (see :func:`header`)."""
         return header(self.columns, self.units)
 
     def in_memory(self) -> SimulationResult:
@@ -223,6 +323,7 @@ class FileResult:
                                 message=self.message, info=dict(self.info))
 
     def to_dataframe(self):
+        """A pandas DataFrame indexed by time [s], one column per signal (see :meth:`SimulationResult.to_dataframe`)."""
         return self.in_memory().to_dataframe()
 
 
@@ -245,7 +346,17 @@ def _read_column(path: Path, fmt: str, j: int) -> np.ndarray:
 
 
 def read_result(path: str | Path) -> SimulationResult:
-    """Read a time-series file written by the testbed (``.csv`` or ``.parquet``) into memory."""
+    """Read a time-series file written by the testbed (``.csv`` or ``.parquet``) into memory.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file, e.g. a run's ``timeseries.csv``.
+
+    Returns
+    -------
+    SimulationResult
+    """
     path = Path(path)
     fmt = "parquet" if path.suffix == ".parquet" else "csv"
     if fmt == "csv":

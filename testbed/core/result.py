@@ -29,6 +29,8 @@ class SimulationResult:
     message : str
         Error text when ``status == "error"``, the termination request when
         ``"completed_early"``.
+    info : dict
+        Run metadata (step size, block statistics) written beside the samples.
 
     A vector port is recorded one column per element, ``"block.port[1]"``,
     ``"block.port[2]"`` ...; ``result["block.port"]`` gives them together as an
@@ -79,7 +81,18 @@ class SimulationResult:
         return df
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write ``time`` and every column, units in the header, full float precision."""
+        """Write ``time`` and every column, units in the header, full float precision.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file; its folder is created.
+
+        Returns
+        -------
+        Path
+            The written file.
+        """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         table = np.column_stack([self.time, self.data]) if len(self.time) else np.empty((0, 1 + len(self.columns)))
@@ -90,7 +103,17 @@ class SimulationResult:
 
     @classmethod
     def from_csv(cls, path: str | Path) -> SimulationResult:
-        """Read a file written by :meth:`to_csv`."""
+        """Read a file written by :meth:`to_csv`.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file.
+
+        Returns
+        -------
+        SimulationResult
+        """
         path = Path(path)
         with path.open() as fh:
             header = fh.readline().rstrip("\n").split(",")

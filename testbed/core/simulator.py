@@ -120,11 +120,14 @@ class Simulator:
         parts : sequence of (path, predicate)
             Output files and which recorded columns each takes (:class:`~testbed.core.recorder.FileRecorder`).
         fmt : {"csv", "parquet"}
+            File format.
         chunk : int
             Rows held in memory before each write.
         every : int
             Write every ``every``-th sample (and the last one).
 
+        Notes
+        -----
         The result of :meth:`run` is then a :class:`~testbed.core.recorder.FileResult` reading the files.
         """
         self.recorder = FileRecorder(parts, self.record_labels, self.record_units, fmt=fmt, chunk=chunk,
@@ -275,6 +278,13 @@ class Simulator:
     # -- run ---------------------------------------------------------------
     def run(self, stop_time: float, start_time: float = 0.0) -> SimulationResult:
         """Simulate from ``start_time`` to ``stop_time``.
+
+        Parameters
+        ----------
+        stop_time : float
+            End of the run [s]; the run length must be an integer multiple of the communication step.
+        start_time : float
+            Start of the run [s].
 
         Returns
         -------
@@ -479,6 +489,16 @@ class Simulator:
     def n_steps(self, stop_time: float, start_time: float = 0.0) -> int:
         """Number of communication steps of a run, after checking that every block's step divides it.
 
+        Parameters
+        ----------
+        stop_time, start_time : float
+            The run's interval [s].
+
+        Returns
+        -------
+        int
+            ``(stop_time - start_time) / h``.
+
         Raises
         ------
         ConfigurationError
@@ -530,5 +550,21 @@ class Simulator:
 
 
 def simulate(diagram: Diagram, stop_time: float, step_size: float, **kwargs) -> SimulationResult:
-    """Build a :class:`Simulator` and run it from 0 to ``stop_time``."""
+    """Build a :class:`Simulator` and run it from 0 to ``stop_time``.
+
+    Parameters
+    ----------
+    diagram : Diagram
+        The blocks and their connections.
+    stop_time : float
+        End of the run [s].
+    step_size : float
+        Communication step [s].
+    **kwargs
+        Further keyword arguments of :class:`Simulator` (``record``, ``method``, ...).
+
+    Returns
+    -------
+    SimulationResult
+    """
     return Simulator(diagram, step_size, **kwargs).run(stop_time)

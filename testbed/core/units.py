@@ -66,4 +66,15 @@ def conversion(src: str, dst: str) -> tuple[float, float] | str:
 
 
 def describe(scale: float, offset: float) -> str:
+    """A unit conversion in words for messages: ``"x 57.2958"``, ``"x 1.8 + 32"``.
+
+    Parameters
+    ----------
+    scale, offset : float
+        The conversion ``y = scale x + offset``.
+
+    Returns
+    -------
+    str
+    """
     return f"x {scale:.6g}" + (f" + {offset:.6g}" if offset else "")

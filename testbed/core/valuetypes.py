@@ -29,7 +29,18 @@ _ALIASES = {"Real": "Float64", "Integer": "Int32", "float": "Float64", "int": "I
 
 
 def normalize_type(name: str) -> str:
-    """The canonical name of a value type (FMI 2.0 names accepted); ConfigurationError when unknown."""
+    """The canonical name of a value type (FMI 2.0 names accepted); ConfigurationError when unknown.
+
+    Parameters
+    ----------
+    name : str
+        A value type: ``Float64``, ``Int32``, ``Boolean``, ... or an FMI 2.0 name (``Real``, ``Integer``).
+
+    Returns
+    -------
+    str
+        The FMI 3.0 name.
+    """
     t = _ALIASES.get(name, name)
     if t not in VALUE_TYPES:
         raise ConfigurationError(f"unknown value type {name!r}; types are {list(VALUE_TYPES)}")
@@ -52,6 +63,16 @@ def connection_error(src: str, dst: str) -> str | None:
     type into one whose range contains it; Boolean into any integer type; Enumeration into
     ``Int32`` / ``Int64``.  Not allowed without a conversion block: floats into integers or
     Booleans, integers into Booleans or Enumerations, narrowing integer conversions.
+
+    Parameters
+    ----------
+    src, dst : str
+        Canonical value types (:func:`normalize_type`) of the output and of the input.
+
+    Returns
+    -------
+    str or None
+        The reason, for an error message.
     """
     src, dst = normalize_type(src), normalize_type(dst)
     if src == dst or dst == "Float64":

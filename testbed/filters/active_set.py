@@ -60,7 +60,25 @@ def _chol_solve(G: list[list[float]], rhs: list[float]) -> list[float] | None:
 
 
 def kkt_candidate(gram: np.ndarray, d: np.ndarray, valid: np.ndarray, subset) -> np.ndarray | None:
-    """Multipliers of ``subset`` if it satisfies the KKT conditions, else None."""
+    """Multipliers of ``subset`` if it satisfies the KKT conditions, else None.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (nc, nc)
+        ``C C'`` of the normal form.
+    d : ndarray, shape (nc,)
+        Normal-form right-hand sides.
+    valid : ndarray of bool, shape (nc,)
+        Rows that are constraints (see :meth:`testbed.filters.qp.Backend.solve`).
+    subset : iterable of int
+        The candidate active set.
+
+    Returns
+    -------
+    ndarray or None
+        The multipliers, one per member of ``subset``, when they are non-negative and the point is primal
+        feasible.
+    """
     idx = list(subset)
     if not all(valid[i] for i in idx):
         return None
@@ -96,6 +114,18 @@ class ActiveSetBackend(Backend):
         self.table(struct.nc, struct.nz)
 
     def table(self, nc: int, nz: int) -> list[tuple]:
+        """The candidate active sets for ``nc`` constraints in ``nz`` variables, computed once per size.
+
+        Parameters
+        ----------
+        nc, nz : int
+            Numbers of constraints and of decision variables.
+
+        Returns
+        -------
+        list of tuple of int
+            See :func:`~testbed.filters.qp.subsets_table`.
+        """
         key = (nc, nz)
         if key not in self._tables:
             self._tables[key] = subsets_table(nc, nz, self.struct.exclusive_pairs(), self.max_subsets)

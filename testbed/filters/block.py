@@ -199,7 +199,17 @@ class SafetyFilterBlock(BufferedBlock):
         return None
 
     def c_form(self, *, step_size: float | None = None):
-        """The filter's :class:`~testbed.native.cform.CForm` (:mod:`testbed.filters.cform`)."""
+        """The filter's :class:`~testbed.native.cform.CForm` (:mod:`testbed.filters.cform`).
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The export's communication step [s] (the filter is stateless: it only sets the FMU's default).
+
+        Returns
+        -------
+        CForm
+        """
         from testbed.native.cform import ExportError
 
         why = self.c_form_refusal()
@@ -220,6 +230,7 @@ class SafetyFilterBlock(BufferedBlock):
         return out
 
     def reset_counts(self) -> None:
+        """Zero the per-run status and policy counts."""
         self._counts[:] = [0, 0, 0, 0]
         self._policy_counts[:] = [0, 0, 0, 0]
 

@@ -42,7 +42,19 @@ _FIXED_OUTPUTS = {
 
 
 def output_description(tf, j: int) -> str:
-    """Model-description text of output ``j`` of filter ``tf``."""
+    """Model-description text of output ``j`` of filter ``tf``.
+
+    Parameters
+    ----------
+    tf : SafetyFilter
+        The filter (with tunable parameters, as :func:`~testbed.filters.tunable.tunable_filter` builds it).
+    j : int
+        Output index (:attr:`~testbed.filters.SafetyFilter.output_names`).
+
+    Returns
+    -------
+    str
+    """
     name, m, ix = tf.output_names[j], tf.model.m, tf.idx
     if j < m:
         return f"filtered command (nominal: input {name}_nom)"
@@ -64,7 +76,18 @@ def output_description(tf, j: int) -> str:
 
 def integer_outputs(tf) -> set[int]:
     """Outputs that are codes, Integer (FMI 2.0) / Int32 (FMI 3.0) in an FMU: ``status``, ``policy`` and the
-    bit mask ``active_set`` while the QP has at most 31 constraints (it fits)."""
+    bit mask ``active_set`` while the QP has at most 31 constraints (it fits).
+
+    Parameters
+    ----------
+    tf : SafetyFilter
+        The filter (with tunable parameters, as :func:`~testbed.filters.tunable.tunable_filter` builds it).
+
+    Returns
+    -------
+    set of int
+        Output indices.
+    """
     out = {tf.idx["status"], tf.idx["policy"]}
     if len(tf.constraint_names) <= 31:
         out.add(tf.idx["active_set"])
@@ -72,7 +95,18 @@ def integer_outputs(tf) -> set[int]:
 
 
 def tunable_dependencies(tf) -> dict[int, tuple[int, ...]]:
-    """Tunable parameters each output depends on: logged values by sparsity, QP outputs on all."""
+    """Tunable parameters each output depends on: logged values by sparsity, QP outputs on all.
+
+    Parameters
+    ----------
+    tf : SafetyFilter
+        The filter (with tunable parameters, as :func:`~testbed.filters.tunable.tunable_filter` builds it).
+
+    Returns
+    -------
+    dict of int to tuple of int
+        Output index to tunable-parameter indices.
+    """
     allp = tuple(range(len(tf.tunable_names)))
     deps = {j: allp for j in range(tf.n_out)}
     for j in range(tf.model.m):
@@ -89,7 +123,20 @@ def tunable_dependencies(tf) -> dict[int, tuple[int, ...]]:
 
 def prepare_function(tf, fname: str = "tbq_prepare") -> str:
     """C of ``static int fname(double* io, char* msg, int n)``: ``tb_filter_prepare`` on the filter's buffer
-    ``io`` with the message of a refused value (naming the parameter or input)."""
+    ``io`` with the message of a refused value (naming the parameter or input).
+
+    Parameters
+    ----------
+    tf : SafetyFilter
+        The filter (with tunable parameters, as :func:`~testbed.filters.tunable.tunable_filter` builds it).
+    fname : str
+        Name of the C function.
+
+    Returns
+    -------
+    str
+        C source.
+    """
     return "".join([
         "#include <stdio.h>\n",
         names_array(f"{fname}_theta_names", tf.tunable_names),
@@ -135,7 +182,19 @@ TB_EXPORT int tbx_advance(double* io) {
 
 
 def qp_parameters(tf, base: int = 0) -> list[CVariable]:
-    """The tunable parameters of filter ``tf`` as C-form variables, its buffer starting at ``base``."""
+    """The tunable parameters of filter ``tf`` as C-form variables, its buffer starting at ``base``.
+
+    Parameters
+    ----------
+    tf : SafetyFilter
+        The filter (with tunable parameters, as :func:`~testbed.filters.tunable.tunable_filter` builds it).
+    base : int
+        Offset of the filter's buffer in the C form's buffer.
+
+    Returns
+    -------
+    list of CVariable
+    """
     spec_par = tf.n_in + tf.n_out + 2 + base
     n_tm = tf._n_tun_model
     return [CVariable(nm, spec_par + j, un, float(val),
@@ -145,7 +204,19 @@ def qp_parameters(tf, base: int = 0) -> list[CVariable]:
 
 
 def safety_filter_form(filt, *, tunable: bool = True) -> CForm:
-    """The :class:`CForm` of ``filt`` (module docstring); ``tunable`` rebuilds it with tunable gains first."""
+    """The :class:`CForm` of ``filt`` (module docstring); ``tunable`` rebuilds it with tunable gains first.
+
+    Parameters
+    ----------
+    filt : SafetyFilter
+        The filter.
+    tunable : bool
+        Whether class-K gains, limits, weights and bounds become FMU parameters.
+
+    Returns
+    -------
+    CForm
+    """
     from testbed.filters.filter import Backup
     from testbed.filters.tunable import tunable_filter
 

@@ -49,7 +49,19 @@ class ClosedFormBackend(Backend):
 
     @staticmethod
     def eligibility(struct: QPStructure, row_support: list[int] | None) -> str | None:
-        """``None`` when the closed form is exact for ``struct``, else the reason why not."""
+        """``None`` when the closed form is exact for ``struct``, else the reason why not.
+
+        Parameters
+        ----------
+        struct : QPStructure
+            The filter's QP structure.
+        row_support : list of int or None
+            The inputs the CBF row can involve (its nonzero columns), when known.
+
+        Returns
+        -------
+        str or None
+        """
         if struct.nd:
             return "the closed form cannot handle a CLF slack"
         if struct.nr != 1 or struct.n_cbf != 1:

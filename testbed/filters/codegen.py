@@ -160,6 +160,17 @@ def qp_template() -> str:
 def compile_source(src: str, *, cc: str | None = None) -> Path:
     """Compile ``src`` into the cache (reusing an existing build) and return the library path.
 
+    Parameters
+    ----------
+    src : str
+        C source of the filter step.
+    cc : str, optional
+        The C compiler (default ``$CC`` or ``cc``).
+
+    Returns
+    -------
+    Path
+
     Raises
     ------
     CompileError
@@ -172,6 +183,19 @@ def compile_source(src: str, *, cc: str | None = None) -> Path:
 
 class CompiledStep:
     """A loaded filter library with its preallocated buffer.
+
+    Parameters
+    ----------
+    path : Path
+        The shared library (from :func:`compile_source`).
+    n_in, n_out : int
+        Numbers of step inputs and outputs.
+    n_mem : int
+        Values of memory the step keeps between calls.
+    n_theta : int
+        Number of tunable parameters.
+    n_dat : int
+        Values of data derived from them by ``tb_filter_prepare``.
 
     Attributes
     ----------
@@ -204,7 +228,18 @@ class CompiledStep:
         self.call = fn
 
     def prepare(self, io=None) -> int:
-        """Derive the QP data of ``io`` (default the own buffer) from its theta; the C return code."""
+        """Derive the QP data of ``io`` (default the own buffer) from its theta; the C return code.
+
+        Parameters
+        ----------
+        io : ctypes array of double, optional
+            A buffer laid out as :attr:`io` (from :meth:`new_buffer`); default the own buffer.
+
+        Returns
+        -------
+        int
+            0 when the parameters are valid (see :meth:`~testbed.filters.SafetyFilter.prepare_message`).
+        """
         return int(self._prepare(self.io if io is None else io))
 
     def new_buffer(self):
@@ -216,11 +251,28 @@ class CompiledStep:
         return buf
 
     def copy_parameters(self, buf) -> None:
-        """Copy theta and the derived data of :attr:`io` into ``buf`` (another instance's buffer)."""
+        """Copy theta and the derived data of :attr:`io` into ``buf`` (another instance's buffer).
+
+        Parameters
+        ----------
+        buf : ctypes array of double
+            A buffer of the same layout.
+        """
         buf[self.par_off:self.size] = self.io[self.par_off:self.size]
 
     def step(self, inputs) -> list[float]:
-        """Write ``inputs``, run one step, return the outputs as a list (convenience)."""
+        """Write ``inputs``, run one step, return the outputs as a list (convenience).
+
+        Parameters
+        ----------
+        inputs : sequence of float
+            ``n_in`` values.
+
+        Returns
+        -------
+        list of float
+            ``n_out`` values.
+        """
         io = self.io
         io[0:self.n_in] = inputs
         self._fn(io)
@@ -231,6 +283,15 @@ class CompiledStep:
 
         Through the step-loop extension (:mod:`testbed.native.fastcall`) when
         it is available: no ctypes conversion per call.
+
+        Parameters
+        ----------
+        io : ctypes array of double, optional
+            A buffer laid out as :attr:`io` (from :meth:`new_buffer`); default the own buffer.
+
+        Returns
+        -------
+        callable
         """
         io = self.io if io is None else io
         ext = fastcall.load()
@@ -244,6 +305,15 @@ class CompiledStep:
         """``step(inputs) -> outputs``: write the inputs into ``io`` (default the own buffer), run, read.
 
         The outputs are a new list of ``n_out`` floats on either path.
+
+        Parameters
+        ----------
+        io : ctypes array of double, optional
+            A buffer laid out as :attr:`io` (from :meth:`new_buffer`); default the own buffer.
+
+        Returns
+        -------
+        callable
         """
         io = self.io if io is None else io
         ext = fastcall.load()

@@ -173,20 +173,69 @@ class EventDrivenCBF:
 
     # -- pieces --------------------------------------------------------------------------------------
     def row_bounds(self, x: np.ndarray, p: np.ndarray, d_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """``(a_lo, a_hi, c_lo)`` of the row over ``X = x +- s``, ``D = d_hat +- eps``."""
+        """``(a_lo, a_hi, c_lo)`` of the row over ``X = x +- s``, ``D = d_hat +- eps``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            Design-model state.
+        p : ndarray, shape (k,)
+            Measured parameters.
+        d_hat : ndarray, shape (len(disturbed),)
+            Estimate of the unknown term on the disturbed states, in state units per second.
+
+        Returns
+        -------
+        tuple
+            ``a_lo, a_hi`` (m,) the enclosure of ``L_g b``, and ``c_lo`` (float) the lower end of ``c(x, d)``.
+        """
         (c_lo, _), (a_lo, a_hi) = self._row_iv((x - self.s, x + self.s), (p, p),
                                                (d_hat - self.eps, d_hat + self.eps))
         return a_lo, a_hi, float(c_lo[0])
 
     def evaluate(self, x, p, d_hat, u) -> tuple[np.ndarray, float, float]:
-        """``(f(x) + g(x) u + d_hat on the disturbed states, b(x), b' + alpha b)`` at one state."""
+        """``(f(x) + g(x) u + d_hat on the disturbed states, b(x), b' + alpha b)`` at one state.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            Design-model state.
+        p : ndarray, shape (k,)
+            Measured parameters.
+        d_hat : ndarray, shape (len(disturbed),)
+            Estimate of the unknown term on the disturbed states, in state units per second.
+        u : ndarray, shape (m,)
+            The command.
+
+        Returns
+        -------
+        tuple
+            The state rate (n,), the barrier and its margin (floats).
+        """
         rate, b, margin = self._eval(x, p, d_hat, u)
         rate = np.asarray(rate, float).ravel()
         rate[self.disturbed] += d_hat
         return rate, float(b), float(margin)
 
     def solve(self, x, p, d_hat, u_nom) -> tuple[np.ndarray, int, int]:
-        """One event: ``(u, status, policy)`` of the QP on the bound sets around ``(x, d_hat)``."""
+        """One event: ``(u, status, policy)`` of the QP on the bound sets around ``(x, d_hat)``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            Design-model state.
+        p : ndarray, shape (k,)
+            Measured parameters.
+        d_hat : ndarray, shape (len(disturbed),)
+            Estimate of the unknown term on the disturbed states, in state units per second.
+        u_nom : ndarray, shape (m,)
+            Nominal command.
+
+        Returns
+        -------
+        tuple
+            The command (m,), the QP status and the policy code.
+        """
         a_lo, a_hi, c_lo = self.row_bounds(x, p, d_hat)
         out = self.qp.step(list(x) + list(p) + list(a_lo) + list(a_hi) + [c_lo] + list(u_nom))
         return np.array(out[:self.n_in], float), int(out[self._ix_status]), int(out[self._ix_policy])
@@ -229,6 +278,7 @@ class EventDrivenCBFBlock(PythonBlock):
         self.reset()
 
     def reset(self) -> None:
+        """Forget the last event, the held command and the estimate (a new run)."""
         nd = len(self.filt.disturbed)
         self._x_prev = self._rate_prev = None
         self._u = np.zeros(self._m)

@@ -504,7 +504,19 @@ class SafetyFilter:
         return generate_source(self.rows_function, self.c_spec(), backup=self.backup_function)
 
     def c_form(self, *, step_size: float | None = None, tunable: bool = True):
-        """The :class:`~testbed.native.cform.CForm` of this filter (:mod:`testbed.filters.cform`)."""
+        """The :class:`~testbed.native.cform.CForm` of this filter (:mod:`testbed.filters.cform`).
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The export's communication step [s] (the filter is stateless: it only sets the FMU's default).
+        tunable : bool
+            Whether the tunable parameters (:attr:`tunable_names`) become FMU parameters.
+
+        Returns
+        -------
+        CForm
+        """
         from testbed.filters.cform import safety_filter_form
 
         return safety_filter_form(self, tunable=tunable)
@@ -565,7 +577,18 @@ class SafetyFilter:
             raise ConfigurationError(f"filter {self.name!r}: {self.prepare_message(rc)}")
 
     def prepare_message(self, rc: int) -> str:
-        """Text for a nonzero return code of the C function ``tb_filter_prepare``."""
+        """Text for a nonzero return code of the C function ``tb_filter_prepare``.
+
+        Parameters
+        ----------
+        rc : int
+            The code: ``k + 1`` for the tunable parameter ``k``, -1 for the cost matrix, ``-2 - j`` for the
+            bounds of input ``j``.
+
+        Returns
+        -------
+        str
+        """
         if rc > 0:
             k = rc - 1
             return (f"tunable parameter {self.tunable_names[k]!r} = {self.tunable_values[k]!r} must be finite"
@@ -676,7 +699,18 @@ class SafetyFilter:
         return z
 
     def python_step(self, inputs: Sequence[float]) -> list[float]:
-        """One step on the Python path; ``inputs`` and the result follow :attr:`input_names` / :attr:`output_names`."""
+        """One step on the Python path; ``inputs`` and the result follow :attr:`input_names` / :attr:`output_names`.
+
+        Parameters
+        ----------
+        inputs : sequence of float
+            ``x`` (n), the measured parameters (k), ``u_nom`` (m), in the design model's units.
+
+        Returns
+        -------
+        list of float
+            The step outputs, :attr:`output_names` order.
+        """
         t0 = time.perf_counter()
         model, st = self.model, self.struct
         n, k, m = model.n, len(self.param_port_names), model.m
@@ -736,6 +770,20 @@ class SafetyFilter:
 
         The margins, slack and CLF slacks are those of ``u``; the active set is empty; ``status`` and
         ``policy`` are reported as given.
+
+        Parameters
+        ----------
+        inputs : sequence of float
+            The step inputs (:attr:`input_names`).
+        u : sequence of float, shape (m,)
+            The applied command.
+        status, policy : int
+            The codes reported (:class:`~testbed.filters.qp.Status`, 0 none / 1 slack / 2 clip / 3 backup).
+
+        Returns
+        -------
+        list of float
+            The step outputs, :attr:`output_names` order.
         """
         model, st = self.model, self.struct
         n, k, m = model.n, len(self.param_port_names), model.m
@@ -762,6 +810,16 @@ class SafetyFilter:
         Counts the outcome in :attr:`counts`.  On the C engine a backup
         controller (policy 3) is called here, in Python.  (Replaced at
         construction by a closure with everything prebound.)
+
+        Parameters
+        ----------
+        inputs : sequence of float
+            ``x`` (n), the measured parameters (k), ``u_nom`` (m).
+
+        Returns
+        -------
+        list of float
+            The step outputs, :attr:`output_names` order.
         """
         return self._step(inputs)
 
@@ -826,7 +884,22 @@ class SafetyFilter:
         return out
 
     def inputs(self, x, u_nom, p=None) -> list[float]:
-        """Pack ``x`` (n,), ``u_nom`` (m,), ``p`` (k,; default the model's values) into a step input list."""
+        """Pack ``x`` (n,), ``u_nom`` (m,), ``p`` (k,; default the model's values) into a step input list.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
+        u_nom : array_like, shape (m,)
+            Nominal command.
+        p : array_like, shape (k,), optional
+            Measured parameters (:attr:`param_port_names`); default the design model's values.
+
+        Returns
+        -------
+        list of float
+            ``n + k + m`` values.
+        """
         model = self.model
         x = np.atleast_1d(np.asarray(x, float)).ravel()
         u_nom = np.atleast_1d(np.asarray(u_nom, float)).ravel()
@@ -863,7 +936,17 @@ class SafetyFilter:
         return self.decode(out)
 
     def decode(self, out: Sequence[float]) -> FilterResult:
-        """Turn a step output list into a :class:`FilterResult`."""
+        """Turn a step output list into a :class:`FilterResult`.
+
+        Parameters
+        ----------
+        out : sequence of float
+            Outputs of :meth:`step` or :meth:`python_step`.
+
+        Returns
+        -------
+        FilterResult
+        """
         m, ix = self.model.m, self.idx
         mask = int(out[ix["active_set"]])
         names = self.constraint_names
@@ -898,10 +981,12 @@ class SafetyFilter:
         return deps
 
     def reset_counts(self) -> None:
+        """Zero the status and policy counts (:attr:`counts`)."""
         self._cnt[:] = [0, 0, 0, 0]
         self._pcnt[:] = [0, 0, 0, 0]
 
     def describe(self) -> str:
+        """Barriers, backend, policy and engine in one line."""
         kinds = ", ".join(f"{b.name} ({b.kind}, r={b.relative_degree})" for b in self.barriers)
         return (f"SafetyFilter {self.name!r} on {self.model.name!r}: {kinds}; backend {self.backend.name}, "
                 f"policy {self.policy.name}, engine {self.engine}")

@@ -102,23 +102,33 @@ class FMUDynamics:
 
     @property
     def state_names(self) -> list[str]:
+        """The continuous states, by the short names of the FMU's state variables."""
         return [self._short(v.name) for v in self.state_vars]
 
     @property
     def input_names(self) -> list[str]:
+        """The inputs the filter commands, by short name."""
         return [self._short(v.name) for v in self.input_vars]
 
     @property
     def state_units(self) -> list[str]:
+        """Unit of each state from the model description (``""`` when none is declared)."""
         return [(v.unit or getattr(v.declaredType, "unit", None) or "") for v in self.state_vars]
 
     @property
     def input_units(self) -> list[str]:
+        """Unit of each input from the model description (``""`` when none is declared)."""
         return [(v.unit or getattr(v.declaredType, "unit", None) or "") for v in self.input_vars]
 
     # -- instance ----------------------------------------------------------------------------------------------
     def open(self, workdir: str | Path) -> None:
-        """Instantiate the FMU (Model Exchange) in ``workdir`` and bring it to continuous-time mode."""
+        """Instantiate the FMU (Model Exchange) in ``workdir`` and bring it to continuous-time mode.
+
+        Parameters
+        ----------
+        workdir : str or Path
+            The run's working directory; the FMU is extracted below it.
+        """
         from testbed.fmi import make_instance, open_fmu
 
         archive = open_fmu(self.path, Path(workdir) / "design_fmu")
@@ -141,6 +151,7 @@ class FMUDynamics:
                                      f"model description {self.n}")
 
     def close(self) -> None:
+        """Terminate and free the FMU instance (no-op when none is open)."""
         if self._inst is not None:
             try:
                 self._inst.terminate()
@@ -160,7 +171,21 @@ class FMUDynamics:
         return np.array(self._dx[:], float)
 
     def local_model(self, x0: Sequence[float], t: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(f0, J, G)`` of the local affine model at ``x0`` (see the module docstring)."""
+        """``(f0, J, G)`` of the local affine model at ``x0`` (see the module docstring).
+
+        Parameters
+        ----------
+        x0 : sequence of float, shape (n,)
+            The state, in the FMU's state units.
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        tuple of ndarray
+            ``f0`` (n,) the rate at ``u = 0``, ``J`` (n, n) its Jacobian by finite differences, ``G`` (n, m) the
+            input matrix.
+        """
         x0 = np.asarray(x0, float)
         zero = np.zeros(self.m)
         f0 = self(x0, zero, t)
@@ -185,6 +210,17 @@ def local_design_model(dyn: FMUDynamics, u_min=None, u_max=None):
     The parameters are named ``fmu_f0_i``, ``fmu_J_i_k``, ``fmu_G_i_j``, ``fmu_x0_i``.  Their default values are
     the local model at the FMU's start state: the relative degree of a barrier (found numerically, with the
     parameters at their defaults) then comes from the FMU's own structure, ``J`` and ``G``.
+
+    Parameters
+    ----------
+    dyn : FMUDynamics
+        The Model Exchange FMU's dynamics.
+    u_min, u_max : sequence of float, shape (m,), optional
+        Input bounds, in the FMU inputs' units (default unbounded).
+
+    Returns
+    -------
+    DesignModel
     """
     import tempfile
 
@@ -215,7 +251,25 @@ def local_design_model(dyn: FMUDynamics, u_min=None, u_max=None):
 
 def linearized_design_model(dyn: FMUDynamics, x_op: Sequence[float], u_op: Sequence[float], workdir: Path,
                             u_min=None, u_max=None):
-    """``x' = A x + B u + c``: the FMU linearized once at the operating point ``(x_op, u_op)``."""
+    """``x' = A x + B u + c``: the FMU linearized once at the operating point ``(x_op, u_op)``.
+
+    Parameters
+    ----------
+    dyn : FMUDynamics
+        The Model Exchange FMU's dynamics.
+    x_op : sequence of float, shape (n,)
+        Operating state.
+    u_op : sequence of float, shape (m,)
+        Operating input.
+    workdir : Path
+        Where the FMU is instantiated for the linearization.
+    u_min, u_max : sequence of float, shape (m,), optional
+        Input bounds, in the FMU inputs' units (default unbounded).
+
+    Returns
+    -------
+    DesignModel
+    """
     from testbed.barriers import DesignModel
 
     dyn.open(workdir)
@@ -340,6 +394,7 @@ class FMUModelFilterBlock(BufferedBlock):
         self._dirty[0] = False
 
     def command_bounds(self):
+        """The filter's input bounds ``(u_min, u_max)``, lists of m floats in the inputs' units."""
         return list(self.filter.u_min), list(self.filter.u_max)
 
     def describe(self) -> str:

@@ -227,5 +227,18 @@ class IntervalFunction:
 
 
 def interval_eval(fn: ca.Function, *boxes) -> list[tuple[np.ndarray, np.ndarray]]:
-    """One-shot :class:`IntervalFunction` evaluation (prepare once when called repeatedly)."""
+    """One-shot :class:`IntervalFunction` evaluation (prepare once when called repeatedly).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function enclosed.
+    *boxes : tuple of ndarray
+        One ``(lo, hi)`` pair of arrays per input of ``fn``, each of that input's shape.
+
+    Returns
+    -------
+    list of tuple of ndarray
+        One ``(lo, hi)`` enclosure per output of ``fn``.
+    """
     return IntervalFunction(fn)(*boxes)

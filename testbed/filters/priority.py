@@ -61,7 +61,17 @@ class PriorityBackend(Backend):
 
     @staticmethod
     def eligibility(struct: QPStructure) -> str | None:
-        """``None`` when the tiered projection is exact for ``struct``, else the reason why not."""
+        """``None`` when the tiered projection is exact for ``struct``, else the reason why not.
+
+        Parameters
+        ----------
+        struct : QPStructure
+            The filter's QP structure.
+
+        Returns
+        -------
+        str or None
+        """
         if struct.nd:
             return "the priority backend cannot handle a CLF slack"
         if struct.nz != 1:

@@ -81,6 +81,7 @@ class QPStructure:
     bound_var, bound_sign, bound_val : ndarray, shape (nb,)
         Bound rows ``sign * z[var] >= sign * val``; lower bounds first.
     bound_names : list of str
+        One per bound row (``"<input>.min"``, ``"<input>.max"``).
     """
 
     m: int
@@ -113,18 +114,22 @@ class QPStructure:
 
     @property
     def nz(self) -> int:
+        """Number of decision variables, ``m + nd``."""
         return self.m + self.nd
 
     @property
     def nr(self) -> int:
+        """Number of CBF and CLF rows."""
         return len(self.row_names)
 
     @property
     def nb(self) -> int:
+        """Number of input-bound rows."""
         return len(self.bound_var)
 
     @property
     def nc(self) -> int:
+        """Number of normal-form constraints, rows then bounds (``nr + nb``)."""
         return self.nr + self.nb
 
     @property
@@ -144,6 +149,31 @@ class QPStructure:
     @classmethod
     def build(cls, m: int, row_names, n_cbf: int, slack_col, W, penalties, u_min, u_max,
               input_names) -> QPStructure:
+        """The structure of a filter's QP from its sizes, weights and bounds.
+
+        Parameters
+        ----------
+        m : int
+            Number of inputs.
+        row_names : list of str
+            One per CBF/CLF row, CBF rows first.
+        n_cbf : int
+            Number of CBF rows.
+        slack_col : sequence of int, shape (nr,)
+            Column of the CLF slack of each row, -1 for a CBF row.
+        W : float, sequence of m floats or array of shape (m, m)
+            Input weight of the cost (scalar, diagonal or full; symmetric positive definite).
+        penalties : sequence of float
+            Weight ``p_j`` of each CLF slack.
+        u_min, u_max : sequence of float, shape (m,)
+            Input bounds, in the inputs' units (``-inf``/``inf`` for none).
+        input_names : sequence of str
+            Input names, for the bound rows' names.
+
+        Returns
+        -------
+        QPStructure
+        """
         nd = len(penalties)
         W = np.atleast_2d(np.asarray(W, float))
         if W.shape == (1, 1) and m > 1:
@@ -210,6 +240,21 @@ class QPStructure:
 def subsets_table(nc: int, nmax: int, exclusive: list[tuple[int, int]], limit: int = 200_000) -> list[tuple]:
     """All subsets of ``range(nc)`` of size 1..nmax without an exclusive pair, smallest first.
 
+    Parameters
+    ----------
+    nc : int
+        Number of constraints.
+    nmax : int
+        Largest subset size (the number of decision variables).
+    exclusive : list of tuple of int
+        Pairs of constraints that cannot be active together (the two bounds of one input).
+    limit : int
+        Most subsets enumerated.
+
+    Returns
+    -------
+    list of tuple of int
+
     Raises
     ------
     ConfigurationError
@@ -240,6 +285,20 @@ def augment_for_slack(C: np.ndarray, d: np.ndarray, valid: np.ndarray, n_cbf: in
     of row ``i`` measured in the cost metric (the normal-form distance ``d``).
     CLF rows and input bounds stay hard (the bounds are always satisfiable;
     CLF rows have their own slack).
+
+    Parameters
+    ----------
+    C, d, valid : ndarray
+        The normal form, shapes ``(nc, nz)``, ``(nc,)``, ``(nc,)`` (see :meth:`Backend.solve`).
+    n_cbf : int
+        Number of CBF rows (the first rows of ``C``).
+    rho : float
+        Penalty of the slacks.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(C_a, d_a, valid_a)`` of shapes ``(nc, nz + n_cbf)``, ``(nc,)``, ``(nc,)``.
     """
     nc, nz = C.shape
     Ca = np.zeros((nc, nz + n_cbf))
@@ -268,10 +327,26 @@ class Backend:
     compilable = False
 
     def prepare(self, struct: QPStructure) -> None:
+        """Take the QP's structure once, before the first solve (precompute tables, check applicability).
+
+        Parameters
+        ----------
+        struct : QPStructure
+            The filter's QP structure.
+        """
         self.struct = struct
 
     def solve(self, C: np.ndarray, d: np.ndarray, valid: np.ndarray) -> tuple[Status, np.ndarray | None, list]:
         """Solve ``min |y|^2 s.t. C y >= d`` (rows with ``valid`` False are constants, already feasible).
+
+        Parameters
+        ----------
+        C : ndarray, shape (nc, nz)
+            Normal-form constraint rows, unit vectors (rows then bounds, :attr:`QPStructure.constraint_names`).
+        d : ndarray, shape (nc,)
+            Signed distances by which the nominal command violates each row.
+        valid : ndarray of bool, shape (nc,)
+            False for a row whose gradient vanished (a constant, already feasible).
 
         Returns
         -------

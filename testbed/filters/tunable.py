@@ -121,7 +121,18 @@ def _rebuild(plan: dict, model):
 
 
 def export_backend(filt: SafetyFilter) -> str:
-    """The backend the exported C code uses: the filter's own when it compiles, else the active-set enumeration."""
+    """The backend the exported C code uses: the filter's own when it compiles, else the active-set enumeration.
+
+    Parameters
+    ----------
+    filt : SafetyFilter
+        The filter.
+
+    Returns
+    -------
+    str
+        Backend name.
+    """
     be = filt.backend
     if be.compilable:
         return be.name
