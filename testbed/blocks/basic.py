@@ -69,7 +69,20 @@ class SisoBlock(PythonBlock):
         self.unit = unit
 
     def output(self, t: float, u: float) -> float:
-        """Output ``y`` at time ``t`` (s) for input ``u``."""
+        """Output ``y`` at time ``t`` (s) for input ``u``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        u : float
+            Input, in the block's input unit.
+
+        Returns
+        -------
+        float
+            Output, in the block's output unit.
+        """
         raise NotImplementedError
 
     def outputs_at(self, t: float, u: list[float]) -> Sequence[float]:
@@ -94,6 +107,8 @@ class Gain(SisoBlock):
     unit, out_unit : str
         Input and output units (``out_unit`` defaults to ``unit``); a gain
         of ``180/pi`` from ``"rad"`` to ``"deg"`` is the way to convert units.
+    **kwargs
+        Passed to :class:`SisoBlock` (``u_start``, ``step_size``).
     """
 
     def __init__(self, name: str, k: float, unit: str = "", out_unit: str | None = None, **kwargs) -> None:
@@ -152,6 +167,8 @@ class Saturation(SisoBlock):
         Limits in ``unit`` (``lower <= upper``; ``-inf``/``inf`` allowed).
     unit : str
         Unit of ``u`` and ``y``.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     _t_on = -math.inf  # limits apply for t >= _t_on (set by the position-saturation fault)
@@ -252,6 +269,19 @@ class Convert(PythonBlock):
             self.output = output  # type: ignore[method-assign]
 
     def output(self, t: float, u: float) -> float:  # replaced in __init__
+        """``u`` as a value of type ``to`` (rounded, saturated or thresholded as configured).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        u : float
+            Input value.
+
+        Returns
+        -------
+        float
+        """
         raise NotImplementedError
 
     def outputs_at(self, t: float, u: list[float]) -> Sequence[float]:
@@ -286,6 +316,8 @@ class RateLimiter(SisoBlock):
         Falling rate limit ``F``, ``unit``/s (default ``rate``).
     initial : float, optional
         Output at the first evaluation.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     _t_on = -math.inf  # the limit applies for t >= _t_on (set by the rate-limit fault)
@@ -342,6 +374,8 @@ class TransportDelay(SisoBlock):
         Unit of ``u`` and ``y``.
     initial : float, optional
         Output before the first input is older than ``T`` (default: the first input).
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     def __init__(self, name: str, delay: float, unit: str = "", *, initial: float | None = None,
@@ -402,6 +436,8 @@ class FirstOrderActuator(SisoBlock):
         Unit of ``u`` and ``y``.
     initial : float
         ``y`` at the start time.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     def __init__(self, name: str, tau: float, unit: str = "", *, initial: float = 0.0, **kwargs) -> None:

@@ -97,6 +97,8 @@ class EffectivenessLoss(SisoBlock):
         Duration of the transition, s (0: a step).
     unit : str
         Unit of ``u`` and ``y``.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     def __init__(self, name: str, t_fault: float, effectiveness: float, *, ramp_time: float = 0.0,
@@ -128,6 +130,8 @@ class StuckActuator(SisoBlock):
         Position to stick at, in ``unit``; default: where it was.
     unit : str
         Unit of ``u`` and ``y``.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     def __init__(self, name: str, t_fault: float, *, stuck_value: float | None = None, unit: str = "",
@@ -182,6 +186,8 @@ class RateLimitedActuator(RateLimiter):
         A different limit for decreasing output, ``unit``/s.
     initial : float, optional
         Output at the first evaluation (default: the input).
+    **kwargs
+        Passed to :class:`RateLimiter` (``step_size`` and its other keywords).
     """
 
     def __init__(self, name: str, rate_limit: float, *, t_fault: float | None = None, unit: str = "",
@@ -205,6 +211,8 @@ class PositionSaturation(Saturation):
         Time the limits start to apply, s.
     unit : str
         Unit of ``u`` and ``y``.
+    **kwargs
+        Passed to :class:`Saturation` (``step_size`` and its other keywords).
     """
 
     def __init__(self, name: str, lower: float, upper: float, *, t_fault: float | None = None, unit: str = "",
@@ -232,6 +240,8 @@ class SensorBias(SisoBlock):
         Duration of the growth, s (0: a step).
     unit : str
         Unit of ``u`` and ``y``.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     def __init__(self, name: str, bias: float, *, t_fault: float = 0.0, ramp_time: float = 0.0,
@@ -270,6 +280,8 @@ class SensorNoise(SisoBlock):
         Time the noise starts, s.
     unit : str
         Unit of ``u`` and ``y``.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     _CHUNK = 1024
@@ -316,7 +328,18 @@ class SensorNoise(SisoBlock):
         self._n = self._draw()
 
     def sequence(self, n: int) -> np.ndarray:
-        """The first ``n`` noise samples this block produces, shape ``(n,)`` (does not disturb a run)."""
+        """The first ``n`` noise samples this block produces, shape ``(n,)`` (does not disturb a run).
+
+        Parameters
+        ----------
+        n : int
+            Number of samples.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            In the block's unit.
+        """
         rng = np.random.default_rng(self.seed)
         out = np.empty(0)
         while out.size < n:
@@ -340,6 +363,8 @@ class AdditiveDisturbance(SisoBlock):
         Unit of ``u`` and ``y`` (default the source's).
     gain : float
         Factor on the source.
+    **kwargs
+        Passed to :class:`SisoBlock` (``out_unit``, ``u_start``, ``step_size``).
     """
 
     def __init__(self, name: str, source: Source, *, unit: str | None = None, gain: float = 1.0,

@@ -93,11 +93,31 @@ class Source(PythonBlock):
 
     # -- evaluation --------------------------------------------------------
     def value(self, t: float) -> float:
-        """Return the signal at time ``t`` (seconds), in :attr:`unit`."""
+        """Return the signal at time ``t`` (seconds), in :attr:`unit`.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        float
+        """
         return self._fn(t)
 
     def sample(self, t: Sequence[float] | np.ndarray) -> np.ndarray:
-        """Return the signal at each time of ``t`` (shape ``(n,)``), for plots and checks."""
+        """Return the signal at each time of ``t`` (shape ``(n,)``), for plots and checks.
+
+        Parameters
+        ----------
+        t : sequence of float or ndarray, shape (n,)
+            Times [s].
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         fn = self._fn
         return np.fromiter((fn(float(x)) for x in np.asarray(t, dtype=float).ravel()), dtype=float)
 
@@ -125,6 +145,8 @@ class Constant(Source):
         The output, in ``unit``.
     unit : str
         Output unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, value: float, unit: str = "", **kwargs) -> None:
@@ -150,6 +172,8 @@ class Step(Source):
         Value before the step, in ``unit``.
     unit : str
         Output unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, time: float, amplitude: float, offset: float = 0.0, unit: str = "",
@@ -183,6 +207,8 @@ class Multistep(Source):
         Value outside the pulses, in ``unit``.
     unit : str
         Output unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, start: float, widths: Sequence[float], amplitudes: Sequence[float],
@@ -239,6 +265,8 @@ class Doublet(Multistep):
         Value outside the doublet.
     unit : str
         Output unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, start: float, width: float, amplitude: float, offset: float = 0.0,
@@ -269,6 +297,8 @@ class ThreeTwoOneOne(Multistep):
         Value outside the manoeuvre.
     unit : str
         Output unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, start: float, dt: float, amplitude: float, offset: float = 0.0,
@@ -302,6 +332,8 @@ class Ramp(Source):
         Value at which the ramp is held, in ``unit``; must lie in the direction of ``slope``.
     unit : str
         Output unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, start: float, slope: float, offset: float = 0.0, *,
@@ -376,6 +408,8 @@ class Chirp(Source):
         Value outside and centre value of the sweep.
     unit : str
         Output unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, f0: float, f1: float, duration: float, amplitude: float, *,
@@ -418,7 +452,17 @@ class Chirp(Source):
         self._set_function(fn)
 
     def phase(self, t: float) -> float:
-        """Phase ``phi`` in rad at time ``t`` (``tau`` clamped to ``[0, duration]``)."""
+        """Phase ``phi`` in rad at time ``t`` (``tau`` clamped to ``[0, duration]``).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        float
+        """
         tau = min(max(t - self.start, 0.0), self.duration)
         if self.method == "linear":
             return 2.0 * math.pi * (self.f0 * tau + (self.f1 - self.f0) * tau * tau / (2.0 * self.duration))
@@ -426,7 +470,17 @@ class Chirp(Source):
         return 2.0 * math.pi * self.f0 * math.expm1(r * tau) / r
 
     def frequency(self, t: float) -> float:
-        """Instantaneous frequency ``f = (1 / 2 pi) d phi / dt`` in Hz at time ``t`` within the sweep."""
+        """Instantaneous frequency ``f = (1 / 2 pi) d phi / dt`` in Hz at time ``t`` within the sweep.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        float
+        """
         tau = min(max(t - self.start, 0.0), self.duration)
         if self.method == "linear":
             return self.f0 + (self.f1 - self.f0) * tau / self.duration
@@ -449,6 +503,8 @@ class SumSource(Source):
         One weight per component (default all 1).
     unit : str, optional
         Output unit; default the components' common unit.
+    **kwargs
+        Passed to :class:`Source` (``description``, ``step_size``).
     """
 
     def __init__(self, name: str, sources: Sequence[Source], weights: Sequence[float] | None = None,
@@ -742,7 +798,20 @@ class CsvSource(Source):
         return vec
 
     def column_value(self, column: str, t: float) -> float:
-        """Value of ``column`` at time ``t``."""
+        """Value of ``column`` at time ``t``.
+
+        Parameters
+        ----------
+        column : str
+            A column of the file.
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        float
+            In the column's unit.
+        """
         try:
             j = self.columns.index(column)
         except ValueError:

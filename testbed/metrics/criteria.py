@@ -168,11 +168,28 @@ class Criterion:
         return tuple(out)
 
     def evaluate(self, result: SimulationResult) -> CriterionResult:
-        """Check the criterion on ``result``; returns ``(passed, value, margin)``."""
+        """Check the criterion on ``result``; returns ``(passed, value, margin)``.
+
+        Parameters
+        ----------
+        result : SimulationResult
+            The run's recorded signals.
+
+        Returns
+        -------
+        CriterionResult
+            Whether it held, the criterion's value (in the signal's unit, or seconds for a time) and the margin
+            to its limit (positive when it held).
+        """
         raise NotImplementedError
 
     def beyond_limit(self, result: SimulationResult) -> tuple[float, float]:
         """How far and how long the signal went beyond the limit itself, tolerance not counted.
+
+        Parameters
+        ----------
+        result : SimulationResult
+            The run's recorded signals.
 
         Returns
         -------
@@ -196,6 +213,7 @@ class Criterion:
         return d
 
     def describe(self) -> str:
+        """The criterion's kind and settings, as a call."""
         return f"{self.kind}({', '.join(f'{k}={v!r}' for k, v in asdict(self).items() if v is not None)})"
 
 
@@ -612,7 +630,17 @@ CRITERIA: dict[str, type[Criterion]] = {
 
 
 def criterion_from_dict(spec: Mapping) -> Criterion:
-    """Build a criterion from ``{"kind": "max", "signal": "plant.alpha", "limit": 15.0, ...}``."""
+    """Build a criterion from ``{"kind": "max", "signal": "plant.alpha", "limit": 15.0, ...}``.
+
+    Parameters
+    ----------
+    spec : mapping
+        ``kind`` (a key of :data:`CRITERIA`) and the fields of that criterion class.
+
+    Returns
+    -------
+    Criterion
+    """
     spec = dict(spec)
     kind = spec.pop("kind", None)
     if kind not in CRITERIA:
@@ -630,5 +658,18 @@ def criterion_from_dict(spec: Mapping) -> Criterion:
 
 
 def evaluate_all(criteria: Sequence[Criterion], result: SimulationResult) -> list[CriterionResult]:
-    """Evaluate each criterion on ``result``, in order."""
+    """Evaluate each criterion on ``result``, in order.
+
+    Parameters
+    ----------
+    criteria : sequence of Criterion
+        The checks.
+    result : SimulationResult
+        The run's recorded signals.
+
+    Returns
+    -------
+    list of CriterionResult
+        One per criterion.
+    """
     return [c.evaluate(result) for c in criteria]

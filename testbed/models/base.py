@@ -290,38 +290,47 @@ class PlantModel:
     # -- sizes and names --------------------------------------------------
     @property
     def nx(self) -> int:
+        """Number of states."""
         return len(self.states)
 
     @property
     def nu(self) -> int:
+        """Number of inputs."""
         return len(self.inputs)
 
     @property
     def npar(self) -> int:
+        """Number of parameters."""
         return len(self.parameters)
 
     @property
     def ny(self) -> int:
+        """Number of outputs."""
         return len(self.outputs)
 
     @property
     def control_affine(self) -> bool:
+        """Whether the model is written as ``f0(x, p) + g(x, p) u`` (the form a CBF needs)."""
         return self.f0 is not None
 
     @property
     def state_names(self) -> tuple[str, ...]:
+        """State names, in state-vector order."""
         return tuple(v.name for v in self.states)
 
     @property
     def input_names(self) -> tuple[str, ...]:
+        """Input names, in input-vector order."""
         return tuple(v.name for v in self.inputs)
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
+        """Parameter names, in parameter-vector order."""
         return tuple(v.name for v in self.parameters)
 
     @property
     def output_names(self) -> tuple[str, ...]:
+        """Output names, in output-vector order."""
         return tuple(v.name for v in self.outputs)
 
     def __repr__(self) -> str:
@@ -345,19 +354,65 @@ class PlantModel:
         return self._p_default.copy()
 
     def parameter_vector(self, overrides: Mapping[str, float] | None = None, **kw: float) -> np.ndarray:
-        """Parameter vector with the named entries replaced, shape (np,)."""
+        """Parameter vector with the named entries replaced, shape (np,).
+
+        Parameters
+        ----------
+        overrides : mapping of str to float, optional
+            Values by name.
+        **kw : float
+            More values by name.
+
+        Returns
+        -------
+        ndarray
+        """
         return self._vector("parameter", self.parameters, overrides, kw)
 
     def initial_state(self, overrides: Mapping[str, float] | None = None, **kw: float) -> np.ndarray:
-        """State start vector with the named entries replaced, shape (nx,)."""
+        """State start vector with the named entries replaced, shape (nx,).
+
+        Parameters
+        ----------
+        overrides : mapping of str to float, optional
+            Values by name.
+        **kw : float
+            More values by name.
+
+        Returns
+        -------
+        ndarray
+        """
         return self._vector("state", self.states, overrides, kw)
 
     def input_vector(self, overrides: Mapping[str, float] | None = None, **kw: float) -> np.ndarray:
-        """Input start vector with the named entries replaced, shape (nu,)."""
+        """Input start vector with the named entries replaced, shape (nu,).
+
+        Parameters
+        ----------
+        overrides : mapping of str to float, optional
+            Values by name.
+        **kw : float
+            More values by name.
+
+        Returns
+        -------
+        ndarray
+        """
         return self._vector("input", self.inputs, overrides, kw)
 
     def input_bounds(self, p: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper input bounds at parameters ``p`` (default parameters if None), shapes (nu,)."""
+        """Lower and upper input bounds at parameters ``p`` (default parameters if None), shapes (nu,).
+
+        Parameters
+        ----------
+        p : sequence of float, shape (npar,), optional
+            Parameters.
+
+        Returns
+        -------
+        tuple of ndarray
+        """
         pv = self._p_default if p is None else np.asarray(p, dtype=float)
         lo, hi = self._bounds_fun(pv)
         return np.asarray(lo, dtype=float).ravel(), np.asarray(hi, dtype=float).ravel()
@@ -449,11 +504,39 @@ class PlantModel:
         return pv
 
     def xdot(self, x: Sequence[float], u: Sequence[float], p: Sequence[float] | None = None) -> np.ndarray:
-        """State derivative ``f(x, u, p)``, shape (nx,)."""
+        """State derivative ``f(x, u, p)``, shape (nx,).
+
+        Parameters
+        ----------
+        x : sequence of float, shape (nx,)
+            State, in the units of :attr:`states`.
+        u : sequence of float, shape (nu,)
+            Input.
+        p : sequence of float, shape (npar,), optional
+            Parameters (default their default values).
+
+        Returns
+        -------
+        ndarray, shape (nx,)
+        """
         return np.asarray(self.f_fun(x, u, self._p(p)), dtype=float).ravel()
 
     def output(self, x: Sequence[float], u: Sequence[float], p: Sequence[float] | None = None) -> np.ndarray:
-        """Outputs ``h(x, u, p)``, shape (ny,)."""
+        """Outputs ``h(x, u, p)``, shape (ny,).
+
+        Parameters
+        ----------
+        x : sequence of float, shape (nx,)
+            State, in the units of :attr:`states`.
+        u : sequence of float, shape (nu,)
+            Input.
+        p : sequence of float, shape (npar,), optional
+            Parameters (default their default values).
+
+        Returns
+        -------
+        ndarray, shape (ny,)
+        """
         return np.asarray(self.h_fun(x, u, self._p(p)), dtype=float).ravel()
 
     def rk4_step(self, x: Sequence[float], u: Sequence[float], p: Sequence[float] | None, h: float,
@@ -537,7 +620,19 @@ class PlantModel:
         return SimulationTrace(t=t, x=X, u=U, y=Y)
 
     def rk4_function(self, h: float, n_sub: int = 1) -> ca.Function:
-        """Symbolic RK4 map ``(x, u, p) -> x(t + h)`` with ``n_sub`` sub-steps (for predictive filters)."""
+        """Symbolic RK4 map ``(x, u, p) -> x(t + h)`` with ``n_sub`` sub-steps (for predictive filters).
+
+        Parameters
+        ----------
+        h : float
+            Step [s].
+        n_sub : int
+            Number of RK4 sub-steps of ``h / n_sub``.
+
+        Returns
+        -------
+        casadi.Function
+        """
         xs = self.x
         dt = h / n_sub
         for _ in range(n_sub):
@@ -551,6 +646,15 @@ class PlantModel:
     def linearize(self, x: Sequence[float], u: Sequence[float], p: Sequence[float] | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Jacobians ``A = df/dx, B = df/du, C = dh/dx, D = dh/du`` at ``(x, u, p)``.
+
+        Parameters
+        ----------
+        x : sequence of float, shape (nx,)
+            State, in the units of :attr:`states`.
+        u : sequence of float, shape (nu,)
+            Input.
+        p : sequence of float, shape (npar,), optional
+            Parameters (default their default values).
 
         Returns
         -------
