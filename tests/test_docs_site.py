@@ -79,3 +79,11 @@ def test_a_campaign_run_before_the_build_gets_the_figure_of_its_report(site):
     assert (html / "gallery" / img.group(1)).resolve().stat().st_size > 10_000
     assert "2 passed" in page
     assert "No figure in this build" in (html / "gallery" / "quickstart.html").read_text()
+
+
+@pytest.mark.parametrize("page", sorted((DOCS / "guide").glob("*.md")), ids=lambda p: p.stem)
+def test_the_python_examples_of_the_user_guide_run(page, tmp_path, monkeypatch):
+    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), re.S)
+    monkeypatch.chdir(tmp_path)
+    for i, code in enumerate(blocks):
+        exec(compile(code, f"{page.name} example {i + 1}", "exec"), {})
