@@ -41,3 +41,37 @@ html_title = f"testbed {__version__}"
 html_theme_options = {"navigation_depth": 3, "show_toc_level": 2}
 
 gallery_pages.write(Path(__file__).resolve().parent / "gallery", ROOT / "campaigns")
+
+
+def _cache_numpydoc_template() -> None:
+    """numpydoc 1.x compiles its docstring template anew for every object (a fifth of the build): compile it
+    once per builder.  Left alone when numpydoc's internals are not the ones this was written for."""
+    import numpydoc.numpydoc as npd
+    from numpydoc import docscrape_sphinx as ds
+
+    needed = ("get_doc_object_orig", "SphinxClassDoc", "SphinxFunctionDoc", "SphinxObjDoc", "BuiltinTemplateLoader",
+              "SandboxedEnvironment")
+    if getattr(npd, "get_doc_object", None) is not ds.get_doc_object or not all(hasattr(ds, n) for n in needed):
+        return
+    templates: dict[int, object] = {}
+
+    def get_doc_object(obj, what=None, doc=None, config=None, builder=None):
+        config = {} if config is None else config
+        if id(builder) not in templates:
+            dirs = [str(Path(ds.__file__).parent / "templates")]
+            if builder is not None:
+                loader = ds.BuiltinTemplateLoader()
+                loader.init(builder, dirs=dirs)
+            else:
+                loader = ds.FileSystemLoader(dirs)
+            templates[id(builder)] = ds.SandboxedEnvironment(loader=loader).get_template("numpydoc_docstring.rst")
+        config["template"] = templates[id(builder)]
+        return ds.get_doc_object_orig(obj, what=what, doc=doc, config=config, class_doc=ds.SphinxClassDoc,
+                                      func_doc=ds.SphinxFunctionDoc, obj_doc=ds.SphinxObjDoc)
+
+    npd.get_doc_object = get_doc_object
+
+
+def setup(app) -> None:
+    """Run after the extensions' own setup (numpydoc's sets its ``get_doc_object`` there)."""
+    _cache_numpydoc_template()
