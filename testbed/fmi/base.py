@@ -68,6 +68,19 @@ def to_fmi(code: int, x: float, name: str):
     """``x`` (a float of the signal bus) as a value of the FMI type ``code``; ValueError when not exact.
 
     The same checks as the step-loop extension's typed setters, with the same message.
+
+    Parameters
+    ----------
+    code : int
+        The FMI type code of the variable (0 Float64, 1 Float32, 2-9 the integer types, 10/12 Boolean).
+    x : float
+        The value.
+    name : str
+        The variable's name, for the message.
+
+    Returns
+    -------
+    float, int or bool
     """
     if code == 0:
         return x
@@ -93,14 +106,38 @@ def to_fmi(code: int, x: float, name: str):
 
 
 def from_fmi(code: int, v, name: str) -> float:
-    """An FMI value as a float of the signal bus; ValueError for an integer beyond 2**53."""
+    """An FMI value as a float of the signal bus; ValueError for an integer beyond 2**53.
+
+    Parameters
+    ----------
+    code : int
+        The FMI type code of the variable (0 Float64, 1 Float32, 2-9 the integer types, 10/12 Boolean).
+    v : float, int or bool
+        The value read from the FMU.
+    name : str
+        The variable's name, for the message.
+
+    Returns
+    -------
+    float
+    """
     if code in (8, 9) and not -_EXACT <= v <= _EXACT:
         raise _value_error(code, int(v), name, "is beyond 2^53: not exact on the float64 signal bus")
     return float(v)
 
 
 class FmiCallError(TestbedError):
-    """An FMI function returned Discard, Error or Fatal."""
+    """An FMI function returned Discard, Error or Fatal.
+
+    Parameters
+    ----------
+    function : str
+        The C function's name (``fmi2DoStep``).
+    status : int
+        The status it returned (2 Discard, 3 Error, 4 Fatal).
+    log : sequence of str
+        The FMU's log; its last five messages are quoted.
+    """
 
     def __init__(self, function: str, status: int, log: Sequence[str] = ()) -> None:
         self.function = function
@@ -115,7 +152,13 @@ class FmiCallError(TestbedError):
 class MeCalls:
     """The Model Exchange functions of one instance, through ctypes, for event handling (not per step).
 
-    Each method checks the status (raising :class:`FmiCallError`); buffers are ctypes arrays.
+    Each method checks the status (raising :class:`FmiCallError`); buffers are ctypes arrays of doubles, one
+    value per continuous state (``x``, ``dx``, nominals) or per event indicator (``z``).
+
+    Parameters
+    ----------
+    inst : FmiInstance
+        An instantiated Model Exchange FMU.
     """
 
     def __init__(self, inst: FmiInstance) -> None:
@@ -137,21 +180,63 @@ class MeCalls:
             raise FmiCallError(self._names[key], s, self._log)
 
     def set_time(self, t: float) -> None:
+        """``fmiXSetTime`` to ``t`` [s].
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        """
         self._call("set_time", c_double(t))
 
     def set_x(self, x) -> None:
+        """``fmiXSetContinuousStates`` from the buffer ``x``.
+
+        Parameters
+        ----------
+        x : ctypes array of double
+            Buffer of the n continuous states.
+        """
         self._call("set_x", x, c_size_t(len(x)))
 
     def get_x(self, x) -> None:
+        """``fmiXGetContinuousStates`` into the buffer ``x``.
+
+        Parameters
+        ----------
+        x : ctypes array of double
+            Buffer of the n continuous states.
+        """
         self._call("get_x", x, c_size_t(len(x)))
 
     def get_dx(self, dx) -> None:
+        """``fmiXGetDerivatives`` into the buffer ``dx``.
+
+        Parameters
+        ----------
+        dx : ctypes array of double
+            Buffer of the n state derivatives.
+        """
         self._call("get_dx", dx, c_size_t(len(dx)))
 
     def get_z(self, z) -> None:
+        """``fmiXGetEventIndicators`` into the buffer ``z``.
+
+        Parameters
+        ----------
+        z : ctypes array of double
+            Buffer of the event indicators.
+        """
         self._call("get_z", z, c_size_t(len(z)))
 
     def nominals(self, x) -> None:
+        """``fmiXGetNominalsOfContinuousStates`` into the buffer ``x``.
+
+        Parameters
+        ----------
+        x : ctypes array of double
+            Buffer of the n nominal values.
+        """
         self._call("nominals", x, c_size_t(len(x)))
 
     def completed(self) -> tuple[bool, bool]:
@@ -160,12 +245,15 @@ class MeCalls:
         return bool(self._flag1.value), bool(self._flag2.value)
 
     def enter_event_mode(self) -> None:
+        """``fmiXEnterEventMode``."""
         self._inst.enter_event_mode()
 
     def update_discrete_states(self):
+        """One event iteration (see :meth:`FmiInstance.update_discrete_states`)."""
         return self._inst.update_discrete_states()
 
     def enter_continuous_time_mode(self) -> None:
+        """``fmiXEnterContinuousTimeMode``."""
         self._call("enter_ct")
 
 
@@ -283,16 +371,43 @@ class FmiInstance:
             raise FmiCallError(name, status, self.log)
 
     def instantiate(self, logging: bool = False) -> None:
+        """Instantiate the FMU (``fmi2Instantiate`` / ``fmi3InstantiateCoSimulation`` or ``...ModelExchange``).
+
+        Parameters
+        ----------
+        logging : bool
+            Whether the FMU's log is collected in :attr:`log`.
+        """
         raise NotImplementedError
 
     def enter_initialization(self, start_time: float, stop_time: float | None, tolerance: float | None) -> None:
+        """Set up the experiment and enter initialization mode.
+
+        Parameters
+        ----------
+        start_time : float
+            Start time [s].
+        stop_time : float or None
+            Stop time [s], None when not defined.
+        tolerance : float or None
+            Relative tolerance of the FMU's own solver, None when not defined.
+        """
         raise NotImplementedError
 
     def exit_initialization(self) -> None:
+        """Leave initialization mode (into step mode, or event mode for Model Exchange)."""
         raise NotImplementedError
 
     def set_start(self, variable, value) -> None:
-        """Set a variable of any supported type (before or during initialization)."""
+        """Set a variable of any supported type (before or during initialization).
+
+        Parameters
+        ----------
+        variable : fmpy ScalarVariable
+            The variable of the model description.
+        value : float, int, bool, str or sequence
+            Its value (a sequence for an FMI 3.0 array).
+        """
         raise NotImplementedError
 
     # -- typed access ----------------------------------------------------------
@@ -335,7 +450,23 @@ class FmiInstance:
 
     def value_getter(self, fmi_type: str, vrs: Sequence[int], n_values: int | None = None,
                      names: Sequence[str] | None = None) -> Callable[..., Sequence[float]]:
-        """``get(t=None)``: the variables ``vrs`` as floats (see :meth:`value_setter`; the time is ignored)."""
+        """``get(t=None)``: the variables ``vrs`` as floats (see :meth:`value_setter`; the time is ignored).
+
+        Parameters
+        ----------
+        fmi_type : str
+            The variables' type (``Real``, ``Integer``, ``Float32``, ``Int64``, ``Boolean`` ...).
+        vrs : sequence of int
+            Value references.
+        n_values : int, optional
+            Number of values (default one per reference; more for FMI 3.0 arrays).
+        names : sequence of str, optional
+            Variable names, for messages.
+
+        Returns
+        -------
+        callable
+        """
         code, suffix, ctype = self._value_type(fmi_type)
         n_values = len(vrs) if n_values is None else n_values
         names = tuple(names) if names is not None else tuple(f"vr {v}" for v in vrs)
@@ -386,11 +517,31 @@ class FmiInstance:
         return get_values
 
     def float_setter(self, vrs: Sequence[int]) -> Callable[[Sequence[float]], None]:
-        """``set(values)``: set the float variables ``vrs`` (raises :class:`FmiCallError` on failure)."""
+        """``set(values)``: set the float variables ``vrs`` (raises :class:`FmiCallError` on failure).
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references of ``Real`` (FMI 2.0) or ``Float64`` (FMI 3.0) variables.
+
+        Returns
+        -------
+        callable
+        """
         return self.value_setter("Real" if self.FMI_MAJOR == 2 else "Float64", vrs)
 
     def float_getter(self, vrs: Sequence[int]) -> Callable[..., Sequence[float]]:
-        """``get(t=None)``: the float variables ``vrs`` (the time argument of the master is ignored)."""
+        """``get(t=None)``: the float variables ``vrs`` (the time argument of the master is ignored).
+
+        Parameters
+        ----------
+        vrs : sequence of int
+            Value references of ``Real`` (FMI 2.0) or ``Float64`` (FMI 3.0) variables.
+
+        Returns
+        -------
+        callable
+        """
         return self.value_getter("Real" if self.FMI_MAJOR == 2 else "Float64", vrs)
 
     def stepper(self) -> Callable[[float, float], None]:
@@ -424,6 +575,17 @@ class FmiInstance:
         step's start).  The flags are those of
         :class:`~testbed.fmi.modelexchange.Rk4Step`, which does the same
         arithmetic in Python; None when the extension is not available.
+
+        Parameters
+        ----------
+        x : ctypes array of double
+            The n states, updated in place.
+        events : tuple of ctypes arrays, optional
+            ``(z, z_prev, start)`` as above.
+
+        Returns
+        -------
+        callable or None
         """
         from ctypes import addressof, cast
 
@@ -446,32 +608,65 @@ class FmiInstance:
         return ext.Rk4(self.FMI_MAJOR, fns, self.c or 0, addressof(x), len(x), on_error, (self, x, events), ev)
 
     def enter_event_mode(self) -> None:
+        """Enter event mode (Model Exchange)."""
         self._check(self.F_ENTER_EVENT, self._f[self.F_ENTER_EVENT](self.c))
 
     def enter_continuous_time_mode(self) -> None:
+        """Enter continuous-time mode (Model Exchange)."""
         self._check(self.F_ENTER_CT, self._f[self.F_ENTER_CT](self.c))
 
     # -- FMU state -----------------------------------------------------------
     def get_state(self):
+        """A copy of the FMU's full state (``fmiXGetFMUState``), to pass to :meth:`set_state`."""
         state = c_void_p()
         self._check(self.F_GET_STATE, self._f[self.F_GET_STATE](self.c, byref(state)))
         return state
 
     def set_state(self, state) -> None:
+        """Restore a state from :meth:`get_state`.
+
+        Parameters
+        ----------
+        state : ctypes.c_void_p
+            The FMU state handle.
+        """
         self._check(self.F_SET_STATE, self._f[self.F_SET_STATE](self.c, state))
 
     def free_state(self, state) -> None:
+        """Free a state from :meth:`get_state`.
+
+        Parameters
+        ----------
+        state : ctypes.c_void_p
+            The FMU state handle.
+        """
         self._check(self.F_FREE_STATE, self._f[self.F_FREE_STATE](self.c, byref(state)))
 
     def terminate(self) -> None:
+        """End the simulation (``fmiXTerminate``); the instance can still be freed."""
         self._check(self.F_TERMINATE, self._f[self.F_TERMINATE](self.c))
 
     def free(self) -> None:
+        """Free the instance."""
         self.fmu.freeInstance()
 
 
 def make_instance(archive, kind: str, instance_name: str) -> FmiInstance:
-    """Return the :class:`FmiInstance` for the FMU's FMI version."""
+    """Return the :class:`FmiInstance` for the FMU's FMI version.
+
+    Parameters
+    ----------
+    archive : FmuArchive
+        The unpacked FMU.
+    kind : {"cs", "me"}
+        Co-Simulation or Model Exchange.
+    instance_name : str
+        Name passed to the FMU.
+
+    Returns
+    -------
+    FmiInstance
+    """
     from testbed.core.errors import ConfigurationError
 
     major = archive.fmi_major
