@@ -29,9 +29,22 @@ class FmuArchive:
 
     @property
     def fmi_major(self) -> int:
+        """The FMI major version of the model description (2 or 3)."""
         return int(str(self.md.fmiVersion).split(".")[0])
 
     def variable(self, name: str):
+        """The model variable called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            Variable name.
+
+        Returns
+        -------
+        fmpy ScalarVariable
+            A :class:`ConfigurationError` naming close matches when there is none.
+        """
         for v in self.md.modelVariables:
             if v.name == name:
                 return v
@@ -76,7 +89,15 @@ def unpack_limits() -> tuple[int, float]:
 
 
 def check_members(path: Path, zf: zipfile.ZipFile) -> None:
-    """Refuse members that would land outside the unpack folder, links, and archives that unpack too big."""
+    """Refuse members that would land outside the unpack folder, links, and archives that unpack too big.
+
+    Parameters
+    ----------
+    path : Path
+        The FMU file, for messages.
+    zf : zipfile.ZipFile
+        The open archive.
+    """
     import stat
 
     total = packed = 0
@@ -103,7 +124,15 @@ def check_members(path: Path, zf: zipfile.ZipFile) -> None:
 
 
 def safe_extract(path: Path, dest: Path) -> None:
-    """Unpack ``path`` into ``dest`` after :func:`check_members`."""
+    """Unpack ``path`` into ``dest`` after :func:`check_members`.
+
+    Parameters
+    ----------
+    path : Path
+        The FMU file.
+    dest : Path
+        The folder it is unpacked into.
+    """
     dest = dest.resolve()
     with zipfile.ZipFile(path) as zf:
         check_members(path, zf)
@@ -120,6 +149,13 @@ def check_model_description_xml(path: Path, data: bytes) -> None:
     fmpy parses the file again with lxml's defaults; a document that declares a DOCTYPE (the carrier of
     entity expansion and external references) is refused here first, so that protection does not rest on
     a library default.
+
+    Parameters
+    ----------
+    path : Path
+        The FMU file, for messages.
+    data : bytes
+        The contents of modelDescription.xml.
     """
     from lxml import etree
 
@@ -168,6 +204,11 @@ def _model_description(path: Path, source: str):
 def read_fmu(path: str | Path) -> FmuArchive:
     """Check an FMU and parse its model description without unpacking it (``unzipdir`` is None).
 
+    Parameters
+    ----------
+    path : str or Path
+        The FMU file.
+
     Raises
     ------
     ConfigurationError
@@ -179,6 +220,13 @@ def read_fmu(path: str | Path) -> FmuArchive:
 
 def open_fmu(path: str | Path, dest: str | Path) -> FmuArchive:
     """Check and unpack an FMU into ``dest`` and parse its model description.
+
+    Parameters
+    ----------
+    path : str or Path
+        The FMU file.
+    dest : str or Path
+        The folder it is unpacked into.
 
     Raises
     ------
