@@ -35,10 +35,21 @@ class CampaignResults:
 
     @property
     def run_ids(self) -> list[str]:
+        """Every run's id, in summary order."""
         return list(self.summary.index)
 
     def series(self, run_id: str):
-        """One run's time series as a DataFrame indexed by time (s); units in ``df.attrs["units"]``."""
+        """One run's time series as a DataFrame indexed by time (s); units in ``df.attrs["units"]``.
+
+        Parameters
+        ----------
+        run_id : str
+            A run id (an index of :attr:`summary`).
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
         from testbed.core.recorder import read_result
 
         d = self.path / "runs" / run_id
@@ -49,7 +60,19 @@ class CampaignResults:
 
     def wide(self, signals: list[str] | None = None, runs: list[str] | None = None):
         """The time series of several runs stacked: columns ``run_id``, ``time``, the swept parameters, then one
-        column per signal (default every signal)."""
+        column per signal (default every signal).
+
+        Parameters
+        ----------
+        signals : list of str, optional
+            Recorded signals (``"block.port"``); every run must have them.  Default every signal.
+        runs : list of str, optional
+            Run ids; default every run.
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
         import pandas as pd
 
         frames = []
@@ -69,7 +92,17 @@ class CampaignResults:
 
     def long(self, signals: list[str] | None = None, runs: list[str] | None = None):
         """Tidy form: one row per run, time and signal, with columns ``run_id``, ``time``, the swept parameters,
-        ``signal`` and ``value``."""
+        ``signal`` and ``value``.
+
+        Parameters
+        ----------
+        signals, runs : list of str, optional
+            As for :meth:`wide`.
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
         w = self.wide(signals, runs)
         ids = ["run_id", "time", *self.swept]
         return w.melt(id_vars=ids, var_name="signal", value_name="value")
@@ -77,6 +110,11 @@ class CampaignResults:
 
 def load_results(path: str | Path) -> CampaignResults:
     """Read a results folder written by ``testbed run`` (its summary.csv, campaign.json and runs/).
+
+    Parameters
+    ----------
+    path : str or Path
+        The results folder (``results/<campaign>/`` by default).
 
     Raises
     ------

@@ -39,7 +39,22 @@ from testbed.core.errors import ConfigurationError
 
 @dataclass
 class CampaignResult:
-    """Outcome of :func:`run_campaign`."""
+    """Outcome of :func:`run_campaign`.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The results folder.
+    records : list of dict
+        One record per run (as in each run's ``run.json``): its id, parameters, status, message, criteria and
+        statistics.
+    ran, skipped : int
+        Runs executed now, and runs kept from a previous invocation (``resume``).
+    wall_s : float
+        Wall-clock time of the call [s].
+    counts : dict of str to int
+        Runs per status (``passed``, ``passed_within_tolerance``, ``failed``, ``inconclusive``, ``error``).
+    """
 
     out_dir: Path
     records: list[dict]
@@ -157,8 +172,14 @@ def run_campaign(
         of to local processes (``DASK_SCHEDULER_ADDRESS`` is used when set).
     only : list of str, optional
         Run ids (or indices as strings) to run; the others are left alone.
+    progress : bool
+        Show a progress bar on the terminal.
     report : bool
         Write report.html at the end.
+
+    Returns
+    -------
+    CampaignResult
     """
     t0 = time.perf_counter()
     campaign = path_or_campaign if isinstance(path_or_campaign, Campaign) else load_campaign(path_or_campaign)

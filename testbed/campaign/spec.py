@@ -38,6 +38,13 @@ class CampaignValidationError(ConfigurationError):
 
     The message shows the first :data:`MAX_SHOWN_PROBLEMS` problems (each cut at
     :data:`MAX_PROBLEM_CHARS` characters) and says how many more there are.
+
+    Parameters
+    ----------
+    source : str
+        The campaign file (or what was validated), named first in the message.
+    problems : list of str
+        One message per problem: key path, what is wrong, what is allowed.
     """
 
     def __init__(self, source: str, problems: list[str]) -> None:
@@ -51,7 +58,13 @@ class CampaignValidationError(ConfigurationError):
 
 
 def format_validation_error(exc: ValidationError) -> list[str]:
-    """One line per pydantic error: key path, what is wrong, what is allowed."""
+    """One line per pydantic error: key path, what is wrong, what is allowed.
+
+    Parameters
+    ----------
+    exc : pydantic.ValidationError
+        The validation error.
+    """
     out = []
     for e in exc.errors(include_url=False):
         loc = ".".join(str(x) for x in e["loc"] if not (isinstance(x, str) and x in _UNION_TAGS))
@@ -133,6 +146,11 @@ def _data_depth(obj) -> int:
 def read_campaign_dict(path: str | Path) -> dict:
     """Parse a TOML or JSON campaign file into a dict.
 
+    Parameters
+    ----------
+    path : str or Path
+        The campaign file (TOML, or JSON by its suffix).
+
     Raises
     ------
     ConfigurationError
@@ -177,7 +195,27 @@ def read_campaign_dict(path: str | Path) -> dict:
 
 @dataclass
 class RunSpec:
-    """One run of a campaign, fully resolved."""
+    """One run of a campaign, fully resolved.
+
+    Parameters
+    ----------
+    index : int
+        Position in the campaign's expansion (deterministic).
+    run_id : str
+        ``rNNNN-<hash>``: stable while the run's resolved config does not change.
+    params : dict
+        The swept values of this run, by swept path.
+    seed : int
+        The run's seed (one per Monte Carlo draw, the same for every grid/zip point).
+    config : dict
+        The campaign with the sweep applied and removed, only this run's criteria and metrics.
+    base_dir : str
+        The campaign file's folder: relative paths of the config are relative to it.
+    spec_hash : str
+        Hash of the resolved config (the end of ``run_id``).
+    extras : dict
+        What the runner passes to the blocks' builders (built FMUs), not part of the spec.
+    """
 
     index: int
     run_id: str
@@ -189,11 +227,23 @@ class RunSpec:
     extras: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
+        """The spec as JSON-ready data (what a worker process or a Dask task receives; no ``extras``)."""
         return {"index": self.index, "run_id": self.run_id, "params": self.params, "seed": self.seed,
                 "spec_hash": self.spec_hash, "base_dir": self.base_dir, "config": self.config}
 
     @classmethod
     def from_json(cls, d: dict) -> RunSpec:
+        """The inverse of :meth:`to_json`.
+
+        Parameters
+        ----------
+        d : dict
+            Output of :meth:`to_json`.
+
+        Returns
+        -------
+        RunSpec
+        """
         return cls(d["index"], d["run_id"], d["params"], d["seed"], d["config"], d["base_dir"], d["spec_hash"])
 
 
@@ -208,6 +258,15 @@ class RunList(Sequence):
     stored.  Run ``i`` is grid/zip point ``i // n_mc`` with Monte Carlo draw ``i % n_mc``; each draw has its
     own seed (``numpy.random.SeedSequence.spawn`` of the campaign seed), the same for every grid/zip point,
     so that the variants of a sweep (filter on and off, say) meet the same random scenarios.
+
+    Parameters
+    ----------
+    raw : dict
+        The campaign file as parsed (with its overrides applied).
+    sweep : SweepSection
+        Its validated sweep.
+    base_dir : str
+        The campaign file's folder.
     """
 
     def __init__(self, raw: dict, sweep, base_dir: str) -> None:
@@ -230,12 +289,34 @@ class RunList(Sequence):
         return self.n_points * self.n_mc
 
     def seed(self, index: int) -> int:
+        """The seed of run ``index`` (that of its Monte Carlo draw).
+
+        Parameters
+        ----------
+        index : int
+            Run index.
+
+        Returns
+        -------
+        int
+        """
         if self._seeds is None:
             # spawn is cheap (10 000 children in a few ms); the state words are drawn once
             self._seeds = [int(s.generate_state(1, dtype=np.uint32)[0]) for s in self._seq.spawn(self.n_mc)]
         return self._seeds[index % self.n_mc]
 
     def point(self, k: int) -> dict:
+        """The grid/zip values of point ``k``, by swept path.
+
+        Parameters
+        ----------
+        k : int
+            Point index (``run index // n_mc``).
+
+        Returns
+        -------
+        dict
+        """
         out: dict = {}
         for axis in reversed(self.axes):
             k, j = divmod(k, len(axis))
@@ -244,6 +325,17 @@ class RunList(Sequence):
         return dict(sorted(out.items(), key=lambda kv: self.swept.index(kv[0])))
 
     def params(self, index: int) -> dict:
+        """The swept values of run ``index``: its grid/zip point and its Monte Carlo draws.
+
+        Parameters
+        ----------
+        index : int
+            Run index.
+
+        Returns
+        -------
+        dict
+        """
         params = self.point(index // self.n_mc)
         if self.sweep.monte_carlo:
             rng = np.random.default_rng(self.seed(index))
@@ -252,7 +344,17 @@ class RunList(Sequence):
         return params
 
     def config(self, params: dict) -> dict:
-        """The self-contained config of a run: the sweep applied and removed, only its criteria and metrics."""
+        """The self-contained config of a run: the sweep applied and removed, only its criteria and metrics.
+
+        Parameters
+        ----------
+        params : dict
+            The run's swept values (:meth:`params`).
+
+        Returns
+        -------
+        dict
+        """
         cfg = copy.deepcopy(self.base)
         for part in ("criteria", "metrics"):
             if isinstance(cfg.get(part), list):
@@ -297,7 +399,17 @@ class RunList(Sequence):
         return out
 
     def any_matches(self, when: dict) -> bool:
-        """Whether some run has these swept values (grid/zip keys exactly; a Monte Carlo key if it can be drawn)."""
+        """Whether some run has these swept values (grid/zip keys exactly; a Monte Carlo key if it can be drawn).
+
+        Parameters
+        ----------
+        when : dict
+            Swept path to value, as in a criterion's ``when``.
+
+        Returns
+        -------
+        bool
+        """
         mc = dict(self.sweep.monte_carlo.draws) if self.sweep.monte_carlo else {}
         for k in range(self.n_points):
             pt = self.point(k)
@@ -319,7 +431,19 @@ class RunList(Sequence):
 
 @dataclass
 class Campaign:
-    """A validated campaign: its file, the parsed model, and the run specs."""
+    """A validated campaign: its file, the parsed model, and the run specs.
+
+    Parameters
+    ----------
+    path : Path
+        The campaign file.
+    model : CampaignFile
+        The validated file (:mod:`testbed.campaign.schema`).
+    runs : RunList
+        Its runs, expanded lazily.
+    raw : dict
+        The file as parsed, with its overrides applied.
+    """
 
     path: Path
     model: Any  # CampaignFile
@@ -328,6 +452,7 @@ class Campaign:
 
     @property
     def name(self) -> str:
+        """The campaign's name (``[campaign] name``)."""
         return self.model.campaign.name
 
     def build_probes(self) -> list[RunSpec]:
@@ -339,6 +464,7 @@ class Campaign:
 
     @property
     def swept(self) -> list[str]:
+        """The swept paths: grid, zip, then Monte Carlo keys."""
         s = self.model.sweep
         keys = list(s.grid) + list(s.zip)
         if s.monte_carlo:
@@ -410,6 +536,15 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     ``sweep.grid."stick.amplitude"``, ``criteria.0.limit``, ``health.max_parked_fraction``; a path that
     starts with a block name is a key of that block (``stick.amplitude``, ``f16.ic.ic/h-sl-ft``).  A
     bare word is a string.
+
+    Parameters
+    ----------
+    items : list of str
+        ``KEY=VALUE`` texts, as given to ``--set``.
+
+    Returns
+    -------
+    dict
     """
     out = {}
     for item in items:
@@ -438,7 +573,20 @@ def _swept_paths(raw: dict) -> list[str]:
 
 
 def apply_overrides(raw: dict, overrides: dict[str, Any]) -> list[str]:
-    """Apply ``--set`` overrides to a parsed campaign file in place; one message per refused override."""
+    """Apply ``--set`` overrides to a parsed campaign file in place; one message per refused override.
+
+    Parameters
+    ----------
+    raw : dict
+        The parsed campaign file, changed in place.
+    overrides : dict
+        Output of :func:`parse_overrides`.
+
+    Returns
+    -------
+    list of str
+        Problems (an override of a swept key is refused).
+    """
     problems = []
     swept = _swept_paths(raw)
     for key, value in overrides.items():
@@ -525,6 +673,20 @@ def load_campaign(path: str | Path, *, check_build: bool = True, overrides: dict
     left unconnected, a unit mismatch, an algebraic loop, a criterion, metric
     or plot naming a signal that is not recorded, or a block step that does
     not divide the run is reported before anything runs.
+
+    Parameters
+    ----------
+    path : str or Path
+        The campaign file (TOML or JSON).
+    check_build : bool
+        Also build every run's diagram (all runs of a campaign of at most :data:`FULL_VALIDATION` runs, else
+        one run per grid/zip point).
+    overrides : dict, optional
+        Dotted path to value (see above).
+
+    Returns
+    -------
+    Campaign
 
     Raises
     ------
@@ -615,6 +777,11 @@ def dry_build(campaign: Campaign) -> list[str]:
     Besides building, checks what a run would find only at its end: the
     run length against every block's step, and that every signal a
     criterion, metric or plot names is recorded.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The loaded campaign.
     """
     from testbed.campaign.execute import build_diagram, recorded_ports
     from testbed.campaign.fmu_cache import builtin_fmus_for
