@@ -313,6 +313,20 @@ def test_attitude_bandwidth_of_a_known_system():
     assert agree(b, b) == {"omega_bw": True, "tau_p": True}
 
 
+def test_handling_metric_needs_its_input_and_a_band():
+    """The handling-qualities measures of [[metrics]] refuse a missing stick column or a reversed band, and the
+    plain measures refuse an input they would ignore."""
+    from testbed.core.errors import ConfigurationError
+    from testbed.metrics.measures import Measure
+
+    with pytest.raises(ConfigurationError, match="'input'"):
+        Measure("f16.attitude/theta-rad", measure="attitude_bandwidth")
+    with pytest.raises(ConfigurationError, match="'input'"):
+        Measure("f16.attitude/theta-rad", measure="rms", input="stick.y")
+    with pytest.raises(ConfigurationError, match="band"):
+        Measure("f16.attitude/theta-rad", measure="phase_delay", input="stick.y", band=(5.0, 1.0))
+
+
 def test_transparency_chirp(tmp_path):
     """Inside the envelope the filter does not act: the same bandwidth and phase delay with and without it."""
     import json
@@ -328,14 +342,24 @@ def test_transparency_chirp(tmp_path):
         rec = json.loads((d / "run.json").read_text())
         df = pd.read_csv(d / "timeseries.csv")
         df.columns = [c.split(" [")[0] for c in df.columns]
-        sel = (df.time >= 2.0) & (df.time < 62.0)
-        fr = frequency_response(df.time[sel].values, df["protection.elevator"][sel].values,
-                                np.radians(df["f16.attitude/theta-deg"][sel].values), f_lo=0.1, f_hi=10.0,
-                                input_sign=-1.0)
+        sel = (df.time >= 2.0) & (df.time <= 62.0)
+        fr = frequency_response(df.time[sel].values, df["protection.elevator_nom"][sel].values,
+                                df["f16.attitude/theta-rad"][sel].values, f_lo=0.1, f_hi=10.0, input_sign=-1.0)
         est[rec["params"]["protection.bypass"]] = attitude_bandwidth(fr)
     a, b = est[False], est[True]
     assert 5.0 < a.omega_bw < 30.0 and 0.0 < a.tau_p < 0.1 and a.sigma_omega_bw > 0
     assert agree(a, b) == {"omega_bw": True, "tau_p": True}
+    # the campaign's own [[metrics]] carry the same figures, each beside its bypassed twin's
+    summ = pd.read_csv(tmp_path / "summary.csv").set_index("protection.bypass")
+    prot = summ.loc[False]
+    # (from the CSV's 6 significant digits here, the in-memory result there: equal to 1 % of the scatter)
+    assert abs(prot["attitude_bandwidth"] - a.omega_bw) <= 0.01 * a.sigma_omega_bw
+    assert abs(prot["phase_delay"] - a.tau_p) <= 0.01 * a.sigma_tau_p
+    assert prot["attitude_bandwidth_sigma"] == pytest.approx(a.sigma_omega_bw, rel=0.01)
+    assert abs(prot["attitude_bandwidth"] - prot["attitude_bandwidth.baseline"]) \
+        <= 2.0 * np.hypot(prot["attitude_bandwidth_sigma"], prot["attitude_bandwidth_sigma.baseline"])
+    assert abs(prot["phase_delay"] - prot["phase_delay.baseline"]) \
+        <= 2.0 * np.hypot(prot["phase_delay_sigma"], prot["phase_delay_sigma.baseline"])
 
 
 def test_f16_envelope_robust_shortened(tmp_path):

@@ -173,24 +173,34 @@ class MetricConfig(StrictConfig):
 
     name: str = Field(pattern=r"^[A-Za-z][A-Za-z0-9_\-]*$", description="Metric name (summary.csv column).")
     signal: str = Field(description="Recorded column 'block.port'.")
-    measure: Literal["min", "max", "max_abs", "mean", "rms", "initial", "final", "integral"] = Field(
-        description="What is measured of e = signal - reference over the window.")
+    measure: Literal["min", "max", "max_abs", "mean", "rms", "initial", "final", "integral", "attitude_bandwidth",
+                     "attitude_bandwidth_sigma", "phase_delay", "phase_delay_sigma"] = Field(
+        description="What is measured of e = signal - reference over the window; the handling-qualities measures "
+                    "(MIL-STD-1797A attitude bandwidth [rad/s], phase delay [s] and their standard deviations) of "
+                    "signal (the attitude) against input (the stick) over a frequency sweep.")
     reference: str | float = Field(0.0, description="Column or constant subtracted from the signal first.")
     window: tuple[float | None, float | None] | None = Field(None, description="Time window [t0, t1] in s.")
     unit: str | None = Field(None, description="Expected unit of the signal.")
     when: dict[str, Any] = Field(default_factory=dict, description="Measure only runs whose swept parameters have "
                                                                    "these values.")
+    input: str | None = Field(None, description="The sweep's input column 'block.port' (handling-qualities "
+                                                "measures only).")
+    input_sign: float = Field(1.0, description="Sign applied to input (-1 for a stick whose negative is nose-up).")
+    band: tuple[float, float] = Field((0.1, 10.0), description="Analysed frequency band [f_lo, f_hi] in Hz "
+                                                               "(handling-qualities measures).")
 
     def measure_object(self):
         """The evaluating object (:class:`testbed.metrics.measures.Measure`)."""
         from testbed.metrics.measures import Measure
 
         return Measure(self.signal, measure=self.measure, reference=self.reference,
-                       window=tuple(self.window) if self.window is not None else None, unit=self.unit)
+                       window=tuple(self.window) if self.window is not None else None, unit=self.unit,
+                       input=self.input, input_sign=self.input_sign, band=tuple(self.band))
 
     def applies(self, params: dict[str, Any]) -> bool:
         return all(params.get(k) == v for k, v in self.when.items())
 
     def columns(self) -> list[str]:
         """The recorded columns the metric reads."""
-        return [self.signal] + ([self.reference] if isinstance(self.reference, str) else [])
+        return ([self.signal] + ([self.reference] if isinstance(self.reference, str) else [])
+                + ([self.input] if self.input else []))
