@@ -171,17 +171,29 @@ def test_quickstart_table_headers_have_units(quickstart):
     assert "value / margin [deg]" in crit and "value / margin [s]" in crit  # alpha and the time outside
 
 
-def test_quickstart_shades_only_the_claims_that_did_not_hold(quickstart):
+def test_quickstart_shades_only_the_claims_that_did_not_hold(quickstart, tmp_path):
+    from testbed.campaign.runner import run_campaign
+
     _, _, data = quickstart
-    figs = data["figs"]
     for fid in ("hist0", "hist1"):
-        f = figs[fid]
+        f = data["figs"][fid]
         # no shading of whole time intervals across the panel
         assert not [s for s in f["layout"]["shapes"] if s["type"] == "rect" and s.get("yref", "").endswith("domain")]
-        fills = [tr for tr in f["data"] if tr.get("fill") == "tonexty"]
-        # the protected push-over is the one run whose claims (alpha >= -5 deg, Nz >= -3 g) went beyond a limit;
-        # the unprotected runs leave the envelope by their claim (expect = "fail") and are not shaded
-        assert fills and {tr["legendgroup"] for tr in fills} == {_run(data, "amplitude=0.6, bypass=false", fid)}
+        # every protected run holds its limits, and the unprotected runs leave the envelope by their claim
+        # (expect = "fail"): nothing is shaded
+        assert not [tr for tr in f["data"] if tr.get("fill") == "tonexty"]
+    # the push-over against a -4 deg alpha claim (it holds -4.53 deg): only that run is shaded, on the alpha panel
+    text = (ROOT / "campaigns" / "quickstart.toml").read_text()
+    text = text.replace('"stick.amplitude" = [-1.0, -0.5, 0.6]', '"stick.amplitude" = [-1.0, 0.6]')
+    text = text.replace('signal = "f16.aero/alpha-deg"\nlimit = -5.0', 'signal = "f16.aero/alpha-deg"\nlimit = -4.0')
+    assert "limit = -4.0" in text
+    camp = tmp_path / "quickstart_tight.toml"
+    camp.write_text(text)
+    run_campaign(camp, tmp_path / "out", workers=2)
+    data = embedded_data((tmp_path / "out" / "report.html").read_text())
+    fills = [tr for tr in data["figs"]["hist0"]["data"] if tr.get("fill") == "tonexty"]
+    assert fills and {tr["legendgroup"] for tr in fills} == {_run(data, "amplitude=0.6, bypass=false", "hist0")}
+    assert not [tr for tr in data["figs"]["hist1"]["data"] if tr.get("fill") == "tonexty"]
 
 
 def _run(data, label, fid):
