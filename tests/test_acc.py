@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from testbed.examples import acc
+from testbed.filters.cases import acc
 
 MG = acc.M * acc.G
 

@@ -28,7 +28,7 @@ from testbed.barriers import (
     smooth_min,
 )
 from testbed.core.errors import ConfigurationError
-from testbed.examples import acc
+from testbed.filters.cases import acc
 
 # missile-style pitch model (Autenrieb slides, case study 1) at one flight condition:
 #   alpha' = (QS/mV) (CZa alpha + CZd delta) + q

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from testbed.core import ConfigurationError
-from testbed.examples import acc
+from testbed.filters.cases import acc
 from testbed.filters.event_driven import EventDrivenCBF, EventDrivenCBFBlock
 from testbed.filters.intervals import IntervalFunction
 

@@ -15,10 +15,10 @@ from testbed.barriers import DesignModel, Linear, ZeroingCBF
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import load_campaign
 from testbed.core import ConfigurationError, SimulationResult
-from testbed.examples import acc
-from testbed.examples import missile as ms
 from testbed.export import ExportError, export_filter, export_fmu, load_filter, tunable_filter
 from testbed.filters import Backup, SafetyFilter
+from testbed.filters.cases import acc
+from testbed.filters.cases import missile as ms
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC = ROOT / "campaigns" / "acc_cbf.toml"

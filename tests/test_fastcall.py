@@ -132,7 +132,7 @@ def test_fmu_error_on_the_ctypes_path_names_the_call(plant_fmus, ctypes_path):
 
 
 def test_compiled_filter_gives_identical_signals_on_both_paths(request):
-    from testbed.examples.acc import run_case1
+    from testbed.filters.cases.acc import run_case1
 
     fast = run_case1(compiled=True, t_end=6.0)
     request.getfixturevalue("ctypes_path")

@@ -16,7 +16,7 @@ from testbed.barriers.expr import parse_expression
 from testbed.campaign.runner import run_campaign
 from testbed.campaign.spec import CampaignValidationError, load_campaign
 from testbed.core import ConfigurationError, SimulationResult
-from testbed.examples import acc
+from testbed.filters.cases import acc
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC = ROOT / "campaigns" / "acc_cbf.toml"

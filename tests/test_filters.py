@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 from testbed.barriers import CLF, DesignModel, EnergyCBF, EnergyReciprocalCBF, FeasibilityCBF, Linear, ZeroingCBF
 from testbed.core import Diagram, FunctionBlock, Simulator
 from testbed.core.errors import ConfigurationError
-from testbed.examples import acc
 from testbed.filters import (
     Backup,
     ClipNominal,
@@ -24,6 +23,7 @@ from testbed.filters import (
     Slack,
     Status,
 )
+from testbed.filters.cases import acc
 
 # TESTBED_HYPOTHESIS_EXAMPLES=2000 for a stress run
 HYP = settings(max_examples=int(os.environ.get("TESTBED_HYPOTHESIS_EXAMPLES", "40")), deadline=None, database=None,

@@ -11,15 +11,8 @@ import jsbsim
 import numpy as np
 import pytest
 
-from testbed.blocks.jsbsim_block import (
-    JSBSIM_ROOT,
-    PROJECT_ROOT,
-    JSBSimBlock,
-    Limit,
-    available_aircraft,
-    load_aircraft_data,
-    unit_of,
-)
+from testbed.blocks.aircraft_data import JSBSIM_ROOT, PROJECT_ROOT, Limit, available_aircraft, load_aircraft_data
+from testbed.blocks.jsbsim_block import JSBSimBlock, unit_of
 from testbed.blocks.jsbsim_logging import thread_router
 from testbed.core import ConfigurationError, Diagram, FunctionBlock, PythonBlock, SimulationError, Simulator
 from testbed.core.block import RunContext

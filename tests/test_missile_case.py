@@ -10,7 +10,7 @@ import pytest
 
 from testbed.barriers import relative_degree
 from testbed.core import ConfigurationError
-from testbed.examples import missile as ms
+from testbed.filters.cases import missile as ms
 from testbed.models import MissileModel
 
 DEG = math.pi / 180.0

@@ -20,7 +20,7 @@ def test_built_package_carries_aircraft_fmus_and_campaigns(tmp_path):
     assert not (share / "fmus" / "build").exists()  # build products stay out
     assert (lib / "testbed" / "native" / "csrc" / "fastcall.c").is_file()
     # run from the built tree (no pyproject.toml beside it), the package reads its own copy
-    code = ("import testbed.resources as r, testbed.fmubuild as b, testbed.blocks.jsbsim_block as j; "
+    code = ("import testbed.resources as r, testbed.fmubuild as b, testbed.blocks.aircraft_data as j; "
             "print(r.data_root()); print(b.FMU_SOURCES); print(j.PROJECT_ROOT); print(r.in_checkout())")
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(lib), "PATH": ""},
                          check=True, capture_output=True, text=True).stdout.split()

@@ -174,7 +174,7 @@ def test_merging_ocbf_safe_and_near_optimal(tmp_path):
 
 
 def test_merging_unconstrained_optimum_solves_the_boundary_value_problem():
-    from testbed.examples.merging import unconstrained_optimum
+    from testbed.filters.cases.merging import unconstrained_optimum
 
     for v0 in (15.0, 17.5, 20.0):
         r = unconstrained_optimum(3.0, v0, 400.0, 1.0)

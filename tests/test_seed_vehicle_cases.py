@@ -168,7 +168,7 @@ def test_box_certificate_is_tight_and_sufficient():
     """On the safe polytope of one axis the certified gains leave an admissible input for every state and
     disturbance sign; with margin (2) exactly zero the worst vertex needs exactly the authority; aggressive gains
     leave safe states with no admissible input."""
-    from testbed.examples.helicopter import RobustBoxFilterBlock, certificate
+    from testbed.filters.cases.helicopter import RobustBoxFilterBlock, certificate
 
     rng = np.random.default_rng(3)
     W, D, d, um = 10.0, 0.1, 0.5, 2.63

@@ -9,11 +9,11 @@ import pytest
 from scipy.integrate import quad
 from scipy.signal import chirp as scipy_chirp
 
+from testbed.blocks.csv_source import CsvSource
 from testbed.blocks.sources import (
     TIME_TOL,
     Chirp,
     Constant,
-    CsvSource,
     Doublet,
     Multistep,
     Ramp,

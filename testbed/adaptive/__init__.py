@@ -9,7 +9,9 @@ Uncertainty: Control Barrier Functions for Adaptive Flight Control Systems*
 * :mod:`testbed.adaptive.mrac` - the MRAC block;
 * :mod:`testbed.adaptive.projection` - projection operators;
 * :mod:`testbed.adaptive.reference_barriers` - barriers and their HOCBF chain on the reference model;
-* :mod:`testbed.adaptive.reference_filters` - the six reference-level filter forms.
+* :mod:`testbed.adaptive.reference_filters` - the six reference-level filter forms;
+* cases: :mod:`testbed.adaptive.formation` (agents kept apart by EBR), :mod:`testbed.adaptive.quadcopter`
+  (the quadcopter's inner loop under MRAC).
 """
 
 from testbed.adaptive.design import (

@@ -31,7 +31,8 @@ from pathlib import Path
 
 import jsbsim
 
-from testbed.blocks.jsbsim_block import JSBSIM_ROOT, PLAUSIBLE_RANGES, unit_of
+from testbed.blocks.aircraft_data import JSBSIM_ROOT, PLAUSIBLE_RANGES
+from testbed.blocks.jsbsim_block import unit_of
 from testbed.blocks.jsbsim_logging import SEVERE, LogMessage, format_log, thread_router
 from testbed.core.block import Block, Port, RunContext
 from testbed.core.errors import ConfigurationError, TerminationRequested

@@ -86,7 +86,7 @@ def open_fdm(aircraft: str, aircraft_path: str | Path | None, properties: dict |
     """
     import jsbsim
 
-    from testbed.blocks.jsbsim_block import JSBSIM_ROOT, PROJECT_ROOT, _resolve_paths, load_aircraft_data
+    from testbed.blocks.aircraft_data import JSBSIM_ROOT, PROJECT_ROOT, _resolve_paths, load_aircraft_data
 
     root = Path(aircraft_path).expanduser().resolve() if aircraft_path is not None else PROJECT_ROOT
     data = load_aircraft_data(aircraft, root)

@@ -46,7 +46,7 @@ def stall_point(aero) -> dict:
 
 
 def model_xml(name: str, root) -> Path | None:
-    from testbed.blocks.jsbsim_block import PROJECT_ROOT, _resolve_paths, load_aircraft_data
+    from testbed.blocks.aircraft_data import PROJECT_ROOT, _resolve_paths, load_aircraft_data
 
     data = load_aircraft_data(name, root) if root is not None else None
     model = data.jsbsim_model if data is not None else name

@@ -320,7 +320,7 @@ class EnvelopeProtection(SafetyFilterBlock):
                  margin_quantile: float = 0.9, margin_scale: float = 1.0, gain_scale: float | str = "auto",
                  aircraft_path: str | Path | None = None, design_path: str | Path | None = None,
                  bypass: bool = False, compiled: bool | str = "auto", step_size: float | None = None) -> None:
-        from testbed.blocks.jsbsim_block import load_aircraft_data
+        from testbed.blocks.aircraft_data import load_aircraft_data
 
         key = (aircraft, design, str(aircraft_path), str(design_path), repr(limits), axis,
                repr(sorted((gains or {}).items())), margins, margin_quantile, margin_scale, compiled, gain_scale)

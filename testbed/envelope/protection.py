@@ -217,7 +217,7 @@ class LinearEnvelopeProtection(SafetyFilterBlock):
                  neglect_direct_lift: bool = True, speed_state: bool = False, bypass: bool = False,
                  aircraft_path: str | None = None,
                  compiled: bool | str = "auto", step_size: float | None = None) -> None:
-        from testbed.blocks.jsbsim_block import load_aircraft_data
+        from testbed.blocks.aircraft_data import load_aircraft_data
 
         pd = load_design(aircraft, design, aircraft_path)
         data = load_aircraft_data(aircraft, aircraft_path)

@@ -199,7 +199,7 @@ def _props(items: list[str]) -> dict[str, float]:
 
 
 def run(args) -> int:
-    from testbed.blocks.jsbsim_block import PROJECT_ROOT, load_aircraft_data
+    from testbed.blocks.aircraft_data import PROJECT_ROOT, load_aircraft_data
     from testbed.envelope import limits as lim
     from testbed.envelope.aero import identify_aero
     from testbed.envelope.design import EnvelopeDesign, design_file, write_envelope_design

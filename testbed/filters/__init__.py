@@ -13,8 +13,10 @@ from testbed.filters.block import SafetyFilterBlock
 from testbed.filters.clarabel_backend import ClarabelBackend
 from testbed.filters.closed_form import ClosedFormBackend
 from testbed.filters.codegen import CompileError, cache_dir
-from testbed.filters.filter import Backup, ClipNominal, FilterResult, InfeasibilityPolicy, SafetyFilter, Slack
+from testbed.filters.filter import SafetyFilter
+from testbed.filters.policies import Backup, ClipNominal, InfeasibilityPolicy, Slack
 from testbed.filters.qp import Backend, QPStructure, Status
+from testbed.filters.result import FilterResult
 
 __all__ = [
     "ActiveSetBackend", "Backend", "Backup", "ClarabelBackend", "ClipNominal", "ClosedFormBackend",

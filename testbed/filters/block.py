@@ -37,7 +37,8 @@ from testbed.barriers.base import Barrier
 from testbed.barriers.model import DesignModel
 from testbed.core.block import BufferedBlock, Port
 from testbed.core.errors import ConfigurationError
-from testbed.filters.filter import POLICY_NAMES, Backup, SafetyFilter
+from testbed.filters.filter import SafetyFilter
+from testbed.filters.policies import POLICY_NAMES, Backup
 from testbed.filters.qp import Status
 
 

@@ -217,7 +217,7 @@ def safety_filter_form(filt, *, tunable: bool = True) -> CForm:
     -------
     CForm
     """
-    from testbed.filters.filter import Backup
+    from testbed.filters.policies import Backup
     from testbed.filters.tunable import tunable_filter
 
     if isinstance(filt.policy, Backup) and not filt.policy.symbolic:

@@ -64,8 +64,9 @@ from testbed.barriers import DesignModel
 from testbed.barriers.lie import lie_f, lie_g, relative_degree
 from testbed.core.block import Port, PythonBlock
 from testbed.core.errors import ConfigurationError
-from testbed.filters.filter import SafetyFilter, Slack
+from testbed.filters.filter import SafetyFilter
 from testbed.filters.intervals import IntervalFunction
+from testbed.filters.policies import Slack
 
 __all__ = ["EventDrivenCBF", "EventDrivenCBFBlock"]
 

@@ -36,8 +36,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
@@ -49,8 +48,10 @@ from testbed.filters.active_set import ActiveSetBackend
 from testbed.filters.clarabel_backend import ClarabelBackend
 from testbed.filters.closed_form import ClosedFormBackend
 from testbed.filters.codegen import CompiledStep, CompileError, compile_source, generate_source
+from testbed.filters.policies import POLICY_NAMES, Backup, InfeasibilityPolicy, Slack
 from testbed.filters.priority import PriorityBackend
 from testbed.filters.qp import PRIMAL_TOL, Backend, QPStructure, Status, augment_for_slack, subsets_table
+from testbed.filters.result import FilterResult
 
 _MAX_ENUM_CONSTRAINTS = 52  # active sets are bit masks carried in doubles
 
@@ -73,83 +74,6 @@ def _scaled_solve(backend: Backend, C, d, valid):
     return status, (None if y is None else y * s), active
 
 
-# -- infeasibility policies -------------------------------------------------------
-class InfeasibilityPolicy:
-    """What the filter does when the QP is infeasible or the solver fails."""
-
-    code = 0
-    name = "none"
-
-
-class Slack(InfeasibilityPolicy):
-    """Relax the CBF rows with slacks and re-solve (the soft QP always has a solution).
-
-    Parameters
-    ----------
-    penalty : float
-        ``rho``: the soft problem minimises ``|y|^2 + rho * sum sigma_i^2``,
-        ``sigma_i`` the violation of CBF row ``i`` in the cost metric (the
-        normal-form distance of :mod:`testbed.filters.qp`; for ``H = I`` it is
-        the row violation divided by ``|a_i|``).  Input bounds and CLF rows
-        stay hard.  Default ``1e4``.
-
-    Notes
-    -----
-    On a solver failure (non-finite data) the clipped nominal is used instead.
-    """
-
-    code = 1
-    name = "slack"
-
-    def __init__(self, penalty: float = 1e4) -> None:
-        if not (penalty > 0 and math.isfinite(penalty)):
-            raise ConfigurationError(f"slack penalty must be positive and finite, got {penalty}")
-        self.penalty = float(penalty)
-
-
-class ClipNominal(InfeasibilityPolicy):
-    """Return the nominal command clipped to the input bounds, flagged in the ``policy`` output."""
-
-    code = 2
-    name = "clip"
-
-
-class Backup(InfeasibilityPolicy):
-    """Apply a backup law on infeasible steps.
-
-    Parameters
-    ----------
-    controller : callable, optional
-        ``controller(x, p, u_nom) -> u`` with ``x`` (n,), ``p`` (k,: the measured parameters),
-        ``u_nom`` (m,) as numpy arrays; returns ``m`` values, used as they are
-        (not clipped).  Called from Python, only on infeasible steps; a filter with it
-        cannot be exported.
-    expr : callable, optional
-        Instead of ``controller``: ``expr(model) -> casadi SX (m,)``, the backup law as an expression of the
-        design model's states and parameters (for example ``lambda m: m["u_min"]``: brake at the present
-        limit).  It is generated to C with the rows, so the filter keeps its C engine and can be exported.
-    """
-
-    code = 3
-    name = "backup"
-
-    def __init__(self, controller: Callable | None = None, *, expr: Callable | None = None) -> None:
-        if (controller is None) == (expr is None):
-            raise ConfigurationError("Backup policy needs a callable controller(x, p, u_nom) -> u, or expr(model) "
-                                     "-> casadi expression (one of them)")
-        if controller is not None and not callable(controller):
-            raise ConfigurationError("Backup policy needs a callable controller(x, p, u_nom) -> u")
-        if expr is not None and not callable(expr):
-            raise ConfigurationError("Backup policy: expr must be a callable expr(model) -> casadi SX")
-        self.controller, self.expr = controller, expr
-
-    @property
-    def symbolic(self) -> bool:
-        """Whether the backup law is a casadi expression (generated to C)."""
-        return self.expr is not None
-
-
-POLICY_NAMES = {0: "none", 1: "slack", 2: "clip", 3: "backup"}
 
 
 def _log_unit(log: str, h_units: dict[str, str]) -> str:
@@ -169,46 +93,6 @@ def _log_unit(log: str, h_units: dict[str, str]) -> str:
             return ""  # a compound unit: not extended (left unitless rather than wrong)
         return f"{unit}/s" if k == 1 else f"{unit}/s{k}"
     return ""
-
-
-@dataclass
-class FilterResult:
-    """One filter step, decoded.
-
-    Attributes
-    ----------
-    u, u_nom : ndarray, shape (m,)
-        Filtered and nominal command.
-    delta : ndarray, shape (n_clf,)
-        CLF slacks.
-    status : Status
-    active : tuple of str
-        Names of the active constraints (rows and bounds).
-    active_mask : int
-        Bit ``i`` set when constraint ``i`` of :attr:`SafetyFilter.constraint_names` is active.
-    policy : str
-        ``"none"``, ``"slack"``, ``"clip"`` or ``"backup"``.
-    solve_time : float
-        Seconds spent in the step.
-    slack : float
-        Largest CBF row violation ``max(0, b - a.u)`` of the returned command (row units).
-    logs, margins, power : dict of str to float
-        Logged values (``"<barrier>.h"``, ...), row margins ``a.u - b``
-        (``>= 0`` when satisfied), injected powers of energy barriers.
-    """
-
-    u: np.ndarray
-    u_nom: np.ndarray
-    delta: np.ndarray
-    status: Status
-    active: tuple[str, ...]
-    active_mask: int
-    policy: str
-    solve_time: float
-    slack: float
-    logs: dict
-    margins: dict
-    power: dict
 
 
 class SafetyFilter:

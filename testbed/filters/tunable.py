@@ -36,7 +36,8 @@ import casadi as ca
 from testbed.barriers import CLF, ExponentialCBF, Linear, Power, ReciprocalCBF, ZeroingCBF
 from testbed.barriers.cbf import _resolve_h
 from testbed.core.errors import ConfigurationError
-from testbed.filters.filter import Backup, ClipNominal, SafetyFilter, Slack
+from testbed.filters.filter import SafetyFilter
+from testbed.filters.policies import Backup, ClipNominal, Slack
 from testbed.filters.qp import Backend
 from testbed.native.cform import ExportError
 

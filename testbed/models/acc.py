@@ -19,7 +19,7 @@ parameter (constant unless the campaign changes it).  Defaults: the benchmark's 
 
 Outputs: ``p, v, z``, the lead speed ``v_lead`` (the parameter ``v0``) and the applied force ``u_applied``
 (depends on ``u`` at the same instant).  The saturation makes ``f`` not control affine, so the model has no
-``f0/g`` split; the design model of the filters is :func:`testbed.examples.acc.acc_model` (the same equations
+``f0/g`` split; the design model of the filters is :func:`testbed.filters.cases.acc.acc_model` (the same equations
 without ``w`` and ``sat``).
 """
 

@@ -10,7 +10,7 @@ the survey gives no plot data; a window at 0.2 g is one breakpoint table
 away).
 
 Plant and numbers of the ACC benchmark (Ames et al. 2014/2017;
-:mod:`testbed.examples.acc`): ``m = 1650 kg``, ``Fr(v) = 0.1 + 5 v + 0.25 v^2 N``,
+:mod:`testbed.filters.cases.acc`): ``m = 1650 kg``, ``Fr(v) = 0.1 + 5 v + 0.25 v^2 N``,
 desired speed ``24 m/s``; here the lead speed is ``13.89 m/s``, the start
 ``v = 20 m/s``, ``z = 100 m``, the acceleration bound ``0.4 g``, the
 minimum gap ``l0 = 10 m``.
@@ -34,7 +34,7 @@ import numpy as np
 
 from testbed.barriers import DesignModel
 from testbed.core.errors import ConfigurationError
-from testbed.examples.acc import G, M, rolling_resistance
+from testbed.filters.cases.acc import G, M, rolling_resistance
 from testbed.predictive.pacbf import PACBF, RACBF, hocbf_filter
 
 __all__ = ["BrakeSchedule", "acc_design", "acc_hocbf", "acc_pacbf", "acc_racbf", "nominal_force"]

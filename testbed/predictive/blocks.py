@@ -417,7 +417,7 @@ _STATUS_TEXT = "0 inactive, 1 active, 2 infeasible, 3 solver failure (FilterStat
 class ACCPlantBlock(PythonBlock):
     """ACC plant ``(p, v, z)`` whose braking limit changes in time, saturating the wheel force it gets.
 
-    Dynamics of :mod:`testbed.examples.acc` (RK4 with ``substeps`` per step,
+    Dynamics of :mod:`testbed.filters.cases.acc` (RK4 with ``substeps`` per step,
     input held); the applied force is ``clip(u, -c_d(t) m g, c_a m g)`` with
     ``c_d(t)`` from a :class:`~testbed.predictive.acc.BrakeSchedule`.
 
@@ -455,7 +455,7 @@ class ACCPlantBlock(PythonBlock):
         self.x0 = [float(v) for v in x0]
         self.v0, self.substeps = float(v0), int(substeps)
         self.schedule = BrakeSchedule(tuple(brake_times), tuple(brake_values))
-        from testbed.examples.acc import G, M
+        from testbed.filters.cases.acc import G, M
 
         self._mg, self._m = M * G, M
         self.u_max = float(accel_limit) * M * G
@@ -476,7 +476,7 @@ class ACCPlantBlock(PythonBlock):
         return (x[0], x[1], x[2], self.v0, self.schedule.u_min(t), self._applied(t, u[0]))
 
     def update(self, t, h, u):
-        from testbed.examples.acc import rolling_resistance
+        from testbed.filters.cases.acc import rolling_resistance
 
         ua = self._applied(t, u[0])
         m, v0 = self._m, self.v0

@@ -54,8 +54,8 @@ import time
 import numpy as np
 
 from testbed.barriers import DesignModel, Linear, ZeroingCBF
-from testbed.examples import acc
 from testbed.filters import SafetyFilter
+from testbed.filters.cases import acc
 
 SP_A = [[-1.01887, 0.90506], [0.82225, -1.07741]]
 SP_B = [[0.0], [-0.17555]]

@@ -12,13 +12,13 @@ Filter kinds (listed under "safety filters" by ``testbed list``):
   constant for the Lie derivatives, so a limit moving at rate ``c`` costs a
   lag of about ``c (1/gamma_1 + 1/gamma_2)`` for a linear HOCBF chain;
 * ``missile_alpha_hocbf``: the angle-of-attack HOCBF of the missile case
-  (:func:`testbed.examples.missile.alpha_filter`), with the two class-K
+  (:func:`testbed.filters.cases.missile.alpha_filter`), with the two class-K
   gains as plain fields so that a sweep can vary them.
 
-Case blocks: ``acc_plant``, ``acc_nominal`` (:mod:`testbed.examples.acc`),
-``missile_controller`` (:class:`testbed.examples.missile.AttitudeController`), ``fin_rate_observer``
-and ``missile_ideal`` (:class:`~testbed.examples.missile.FinRateObserver`,
-:class:`~testbed.examples.missile.IdealAlphaLoop`)
+Case blocks: ``acc_plant``, ``acc_nominal`` (:mod:`testbed.filters.cases.acc`),
+``missile_controller`` (:class:`testbed.filters.cases.missile.AttitudeController`), ``fin_rate_observer``
+and ``missile_ideal`` (:class:`~testbed.filters.cases.missile.FinRateObserver`,
+:class:`~testbed.filters.cases.missile.IdealAlphaLoop`)
 and ``extremum`` (:class:`testbed.filters.monitor.ExtremumMonitor`, running
 extremes and their times, for two-sided criteria on published figures).
 
@@ -36,9 +36,9 @@ the filter statistics of every run.
 Design models a ``cbf_filter`` can name (:data:`DESIGN_MODELS`; add more
 with :func:`register_design_model`):
 
-* ``"acc"``: :func:`testbed.examples.acc.acc_model` (options ``with_position``,
+* ``"acc"``: :func:`testbed.filters.cases.acc.acc_model` (options ``with_position``,
   ``bounds``, ``v0``);
-* ``"missile_sp"``: :func:`testbed.examples.missile.missile_design_model`
+* ``"missile_sp"``: :func:`testbed.filters.cases.missile.missile_design_model`
   (options ``V``, ``altitude``, ``fin_lift``, ``delta_max_deg``);
 * ``"linear"``: ``x' = A x + B u + c`` (options ``A``, ``B``, ``c`` (the drift at a point that is not a
   trim), ``state_names``, ``input_names``, ``u_min``, ``u_max``, ``state_units``, ``input_units``);
@@ -69,13 +69,13 @@ from testbed.core.errors import ConfigurationError
 
 
 def _acc(**kw):
-    from testbed.examples.acc import acc_model
+    from testbed.filters.cases.acc import acc_model
 
     return acc_model(**kw)
 
 
 def _missile(**kw):
-    from testbed.examples.missile import missile_design_model
+    from testbed.filters.cases.missile import missile_design_model
 
     return missile_design_model(**kw)
 
@@ -459,14 +459,14 @@ class MissileAlphaHOCBFConfig(BlockConfigBase):
 
     def build(self, name: str, ctx: BuildContext):
         if self.design == "actuator" and self.fmu is False:
-            from testbed.examples.missile import ActuatorAwareFilterBlock
+            from testbed.filters.cases.missile import ActuatorAwareFilterBlock
 
             return ActuatorAwareFilterBlock(name, self.make_filter(name), step_size=self.step_size,
                                             bypass=self.bypass)
         return _build_filter_block(self, name, ctx)
 
     def make_filter(self, name: str):
-        from testbed.examples.missile import alpha_filter
+        from testbed.filters.cases.missile import alpha_filter
 
         return alpha_filter(self.gamma1, self.gamma2, alpha_max_deg=self.alpha_max_deg,
                             delta_max_deg=self.delta_max_deg, V=self.V, altitude=self.altitude,
@@ -488,31 +488,31 @@ class MissileAlphaHOCBFConfig(BlockConfigBase):
 
 
 def _controller(name, kw, ctx):
-    from testbed.examples.missile import AttitudeController
+    from testbed.filters.cases.missile import AttitudeController
 
     return AttitudeController(name, **kw)
 
 
 def _fin_rate(name, kw, ctx):
-    from testbed.examples.missile import FinRateObserver
+    from testbed.filters.cases.missile import FinRateObserver
 
     return FinRateObserver(name, **kw)
 
 
 def _ideal(name, kw, ctx):
-    from testbed.examples.missile import IdealAlphaLoop
+    from testbed.filters.cases.missile import IdealAlphaLoop
 
     return IdealAlphaLoop(name, **kw)
 
 
 def _acc_plant(name, kw, ctx):
-    from testbed.examples.acc import ACCPlant
+    from testbed.filters.cases.acc import ACCPlant
 
     return ACCPlant(name, **kw)
 
 
 def _acc_nominal(name, kw, ctx):
-    from testbed.examples.acc import ACCNominal
+    from testbed.filters.cases.acc import ACCNominal
 
     return ACCNominal(name, **kw)
 
@@ -524,8 +524,8 @@ def _extremum(name, kw, ctx):
 
 
 def _register_case_blocks() -> None:
-    from testbed.examples.acc import ACCNominal, ACCPlant
-    from testbed.examples.missile import AttitudeController, FinRateObserver, IdealAlphaLoop
+    from testbed.filters.cases.acc import ACCNominal, ACCPlant
+    from testbed.filters.cases.missile import AttitudeController, FinRateObserver, IdealAlphaLoop
     from testbed.filters.monitor import ExtremumMonitor
 
     config_from_init("acc_plant", ACCPlant, factory=_acc_plant,

@@ -1,5 +1,5 @@
 """Block kinds of the manipulator cases (Maiani et al., energy transfers of CBFs): see
-:mod:`testbed.examples.manipulators`.
+:mod:`testbed.filters.cases.manipulators`.
 
 * ``manipulator_cbf``: CBF-I, -II or -III of the seed's Table I on the ``robot3r`` or ``kuka_lwr`` design model,
   around one or more obstacles (a QP filter: ``fmu = true`` exports it);
@@ -56,7 +56,7 @@ class ManipulatorCBFConfig(BlockConfigBase):
     fmu: bool | str = Field(False, description=FMU_DOC)
 
     def make_filter(self, name: str):
-        from testbed.examples.manipulators import manipulator_filter
+        from testbed.filters.cases.manipulators import manipulator_filter
 
         obs = [o.model_dump() for o in self.obstacles]
         kind = "III" if self.cbf == "none" else self.cbf  # the reference run logs phi through any barrier
@@ -81,7 +81,7 @@ class ManipulatorCBFConfig(BlockConfigBase):
 
 
 def _register() -> None:
-    from testbed.examples.manipulators import ManipulatorPD, ObstacleClearance
+    from testbed.filters.cases.manipulators import ManipulatorPD, ObstacleClearance
 
     config_from_init("manipulator_pd", ManipulatorPD,
                      summary="PD with gravity compensation u = -D q' - P (q - q_d) + G (Maiani et al. eq. 16); "

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
-from testbed.blocks import basic, faults, sources
+from testbed.blocks import basic, csv_source, faults, sources
 from testbed.campaign.blocks.base import config_from_init
 
 
@@ -17,7 +17,7 @@ def _csv(name, kw, ctx):
     path = ctx.resolve(kw["path"]).resolve()
     kw["path"] = str(path)
     # a file outside the campaign's folder is not quoted in messages (it may be anything the user can read)
-    return sources.CsvSource(name, **kw, quote_contents=path.is_relative_to(ctx.base_dir.resolve()))
+    return csv_source.CsvSource(name, **kw, quote_contents=path.is_relative_to(ctx.base_dir.resolve()))
 
 
 def _noise(name, kw, ctx):
@@ -34,7 +34,7 @@ config_from_init("doublet", sources.Doublet, summary="Doublet: +amplitude then -
 config_from_init("3211", sources.ThreeTwoOneOne, summary="3-2-1-1 multistep with base pulse width dt.")
 config_from_init("ramp", sources.Ramp, summary="Ramp from `start` with `slope`, optionally ending or held.")
 config_from_init("chirp", sources.Chirp, summary="Frequency sweep from f0 to f1 Hz over `duration` s.")
-config_from_init("csv", sources.CsvSource, factory=_csv, exclude=("quote_contents",),
+config_from_init("csv", csv_source.CsvSource, factory=_csv, exclude=("quote_contents",),
                  summary="Playback of a CSV file (time column + values).")
 
 # faults and disturbances (input u, output y)

@@ -188,7 +188,7 @@ __all__ = ["CBFFeasibilityFilterConfig", "EventCBFFilterConfig", "FeasibilitySpe
 
 def _register_cases() -> None:
     from testbed.campaign.blocks.base import config_from_init
-    from testbed.examples.mobile_robot import GoToGoal
+    from testbed.filters.cases.mobile_robot import GoToGoal
 
     config_from_init("go_to_goal", GoToGoal,
                      summary="PD of a point robot towards a goal: F = m (kp (goal - p) - kd v) per axis [N] (the "
@@ -215,7 +215,7 @@ class MergingTrafficConfig(BlockConfigBase):
                                                      "covered before a vehicle may enter [m].")
     noise: bool = Field(True, description="Uniform noise of eq. 33 with the bounds W1, W2.")
     parameters: dict[str, float] = Field(default_factory=dict, description="Overrides of the survey's parameters "
-                                                                           "(testbed.examples.merging."
+                                                                           "(testbed.filters.cases.merging."
                                                                            "MergingParameters: L, phi, delta0, "
                                                                            "u_min, u_max, v_min, v_max, beta, c3, "
                                                                            "W1, W2, k1, k2, k3, p_clf).")
@@ -227,7 +227,7 @@ class MergingTrafficConfig(BlockConfigBase):
 
     def build(self, name: str, ctx: BuildContext):
         from testbed.campaign.fmu_cache import builtin_fmu
-        from testbed.examples.merging import MergingTraffic
+        from testbed.filters.cases.merging import MergingTraffic
 
         key = ("cav", 2, "cs")
         path = ctx.extras.get("builtin_fmus", {}).get(key) or str(builtin_fmu(*key))

@@ -1,11 +1,11 @@
 """Case kinds of the Autenrieb et al. vehicle examples (issue 17): guidance, monitors, plants and filters.
 
-* cooperative missiles (:mod:`testbed.examples.cooperative_missiles`): ``pn_guidance`` (proportional navigation
+* cooperative missiles (:mod:`testbed.filters.cases.cooperative_missiles`): ``pn_guidance`` (proportional navigation
   to a stationary target), ``separation`` (least pairwise distance of n vehicles); the filters are
   ``cbf_filter`` blocks on a design model written in the campaign file (``model = "expr"``);
-* unmanned helicopter in a bounding box (:mod:`testbed.examples.helicopter`): ``robust_box_filter`` (six robust
+* unmanned helicopter in a bounding box (:mod:`testbed.filters.cases.helicopter`): ``robust_box_filter`` (six robust
   CBFs with their joint-feasibility certificate), ``waypoint_pd`` (nominal position controller);
-* quadcopter under MRAC (:mod:`testbed.examples.quadcopter`): ``quad_inner_loop`` (attitude and altitude loops,
+* quadcopter under MRAC (:mod:`testbed.adaptive.quadcopter`): ``quad_inner_loop`` (attitude and altitude loops,
   mixer); the MRAC and the reference filter are the adaptive kinds;
 * formation of agents under MRAC (:mod:`testbed.adaptive.formation`): ``formation_reference`` (slot references),
   ``formation_ebr`` (each agent's reference-level EBR filter against its neighbours).
@@ -22,9 +22,9 @@ from testbed.campaign.blocks.base import BlockConfigBase, BuildContext, config_f
 
 def _register() -> None:
     from testbed.adaptive.formation import FormationReference
-    from testbed.examples.cooperative_missiles import PNGuidance, SeparationMonitor
-    from testbed.examples.helicopter import WaypointPD
-    from testbed.examples.quadcopter import QuadInnerLoop
+    from testbed.adaptive.quadcopter import QuadInnerLoop
+    from testbed.filters.cases.cooperative_missiles import PNGuidance, SeparationMonitor
+    from testbed.filters.cases.helicopter import WaypointPD
 
     config_from_init("pn_guidance", PNGuidance,
                      summary="Proportional navigation to a stationary target: inputs x, y, chi; outputs a_cmd, range.")
@@ -43,7 +43,7 @@ _register()
 @register
 class RobustBoxFilterConfig(BlockConfigBase):
     """Six robust CBFs of a 3-D bounding box on a second-order model in one separable QP, with their
-    joint-feasibility certificate (testbed.examples.helicopter)."""
+    joint-feasibility certificate (testbed.filters.cases.helicopter)."""
 
     kind: Literal["robust_box_filter"] = "robust_box_filter"
     is_filter: ClassVar[bool] = True
@@ -57,7 +57,7 @@ class RobustBoxFilterConfig(BlockConfigBase):
     bypass: bool = Field(False, description="Pass the nominal command through (barriers still evaluated).")
 
     def build(self, name: str, ctx: BuildContext):
-        from testbed.examples.helicopter import RobustBoxFilterBlock
+        from testbed.filters.cases.helicopter import RobustBoxFilterBlock
 
         return RobustBoxFilterBlock(name, self.box, self.a1, self.a2, self.u_max, self.d_max, self.damping,
                                     self.bypass, step_size=self.step_size)

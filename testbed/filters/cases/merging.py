@@ -497,7 +497,7 @@ class MergingTraffic(PythonBlock):
     def c_form_refusal(self) -> str:
         """Why ``testbed export-filter`` cannot export this block."""
         return ("the merging block holds the vehicles (FMU instances), the coordinator and one QP per vehicle; its "
-                "per-vehicle QP is testbed.examples.merging.merging_filter, a QP filter that exports on its own")
+                "per-vehicle QP is testbed.filters.cases.merging.merging_filter, a QP filter that exports on its own")
 
     def describe(self) -> str:
         return f"MergingTraffic {self.name!r} ({self.controller}, {self.n_vehicles} arrivals at {self.rate}/s/lane)"
