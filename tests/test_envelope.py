@@ -372,7 +372,7 @@ def test_f16_envelope_robust_shortened(tmp_path):
     assert len(c.runs) == 6
     run_campaign(c, tmp_path, workers=2, report=False)
     s = summarize(tmp_path, worst=3)
-    assert s.n == 6 and 0 <= s.held <= 6 and s.ci_low <= s.rate <= s.ci_high
+    assert s.n == 6 and s.held == 6 and s.ci_low <= s.rate <= s.ci_high  # these two draws hold (measured)
     from scipy.stats import binomtest
 
     ci = binomtest(s.held, s.n).proportion_ci(method="wilson")
