@@ -69,7 +69,17 @@ class Limit:
     rationale: str = ""
 
     def margin(self, x: float) -> float:
-        """Distance to the limit, positive inside the envelope (``h(x) >= 0`` form)."""
+        """Distance to the limit, positive inside the envelope (``h(x) >= 0`` form).
+
+        Parameters
+        ----------
+        x : float
+            A value of the limited property, in :attr:`unit`.
+
+        Returns
+        -------
+        float
+        """
         if self.bound == "upper":
             return self.value - x
         if self.bound == "lower":
@@ -79,7 +89,21 @@ class Limit:
 
 @dataclass(frozen=True)
 class ControlChannel:
-    """A pilot command channel: which property, its range and sign convention."""
+    """A pilot command channel: which property, its range and sign convention.
+
+    Parameters
+    ----------
+    name : str
+        The channel (``pitch``, ``roll``, ``yaw``, ``throttle``).
+    property : str
+        The JSBSim command property (``fcs/elevator-cmd-norm``).
+    range : tuple of float
+        ``(lo, hi)`` of the command, in the property's unit.
+    sign : str
+        The sign convention in words (``"+ nose down"``).
+    note : str
+        Anything else a user should know.
+    """
 
     name: str
     property: str
@@ -101,6 +125,8 @@ class AircraftData:
         otherwise the wheel's).
     folder : Path
         The aircraft folder.
+    description : str
+        What the aircraft is, from the file.
     initial_conditions : dict
         ``ic/*`` property -> value, the block's default ICs.
     trim : str or None
@@ -197,7 +223,13 @@ def load_aircraft_data(name: str, aircraft_path: str | Path | None = None) -> Ai
 
 
 def available_aircraft(aircraft_path: str | Path | None = None) -> list[str]:
-    """Names usable as ``aircraft``: the wheel's models plus the project's folders."""
+    """Names usable as ``aircraft``: the wheel's models plus the project's folders.
+
+    Parameters
+    ----------
+    aircraft_path : str or Path, optional
+        A folder holding ``aircraft/``; default the project's.
+    """
     names = {p.name for p in (JSBSIM_ROOT / "aircraft").iterdir() if (p / f"{p.name}.xml").is_file()}
     root = Path(aircraft_path) if aircraft_path is not None else PROJECT_ROOT
     if (root / "aircraft").is_dir():

@@ -30,7 +30,17 @@ from testbed.core.errors import ConfigurationError
 
 @dataclass(frozen=True)
 class Exposed:
-    """A port of the subsystem: ``name`` and the inner addresses it feeds (inputs) or reads (an output)."""
+    """A port of the subsystem: ``name`` and the inner addresses it feeds (inputs) or reads (an output).
+
+    Parameters
+    ----------
+    name : str
+        The port's name on the block.
+    targets : tuple of str
+        Inner ``"block.port"`` addresses: every input it feeds, or the one output it reads.
+    unit : str, optional
+        The port's unit (default that of its targets).
+    """
 
     name: str
     targets: tuple[str, ...]

@@ -116,6 +116,21 @@ def exported_filter_signals(md, block: str, inputs: Sequence[str] | None = None,
     barrier value.  ``inputs`` / ``outputs`` are the exposed variables
     (default: every input / output that can be a port; ``status``, ``policy``
     and ``active_set`` are Integer outputs of the FMU, read as exact floats).
+
+    Parameters
+    ----------
+    md : fmpy ModelDescription
+        The FMU's model description.
+    block : str
+        The block's name (the prefix of the recorded columns).
+    inputs, outputs : sequence of str, optional
+        The exposed variables.
+
+    Returns
+    -------
+    dict or None
+        The column of each signal the filter statistics read (nominal and filtered commands, status, policy,
+        barrier values).
     """
     if "export-filter" not in (md.generationTool or ""):
         return None
@@ -367,6 +382,7 @@ class FMUBlock(Block):
 
     @property
     def log(self) -> list[str]:
+        """The FMU's log messages of the current (or last) run."""
         if self.instance is not None:
             return self.instance.log
         return getattr(self, "_last_log", [])
@@ -529,6 +545,13 @@ class FMUBlock(Block):
         return state
 
     def set_state(self, state) -> None:
+        """Restore a state from :meth:`get_state`.
+
+        Parameters
+        ----------
+        state : object
+            What :meth:`get_state` returned (for Model Exchange, the FMU state with the integrator's).
+        """
         if not self.supports_state:
             raise ConfigurationError(f"block {self.name!r}: FMU {self.path.name!r} cannot get/set its state")
         if self.kind == "me":
@@ -539,6 +562,13 @@ class FMUBlock(Block):
         self.instance.set_state(state)
 
     def free_state(self, state) -> None:
+        """Free a state from :meth:`get_state`.
+
+        Parameters
+        ----------
+        state : object
+            What :meth:`get_state` returned.
+        """
         self.instance.free_state(state[0] if self.kind == "me" else state)
 
     def terminate(self) -> None:

@@ -89,6 +89,11 @@ def unit_of(prop: str) -> str:
     Properties without a known suffix (``accelerations/Nz``,
     ``velocities/mach``) get ``""`` (dimensionless or unknown: the diagram
     does not check units against an empty string).
+
+    Parameters
+    ----------
+    prop : str
+        A JSBSim property path.
     """
     leaf = _INDEX0.sub("", prop).rsplit("/", 1)[-1]
     leaf = re.sub(r"\[\d+\]$", "", leaf)
@@ -547,7 +552,17 @@ class JSBSimBlock(Block):
                 f"{len(self.inputs)} inputs, {len(self.outputs)} outputs)")
 
     def log_text(self, levels=None) -> str:
-        """JSBSim's messages of the last run as text (``levels``: e.g. ``("WARN", "ERROR")``)."""
+        """JSBSim's messages of the last run as text (``levels``: e.g. ``("WARN", "ERROR")``).
+
+        Parameters
+        ----------
+        levels : sequence of str, optional
+            The levels kept; default every message.
+
+        Returns
+        -------
+        str
+        """
         return format_log(self.log, levels)
 
     # -- hot path --------------------------------------------------------------

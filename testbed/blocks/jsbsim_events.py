@@ -126,7 +126,15 @@ class _Nodes:
 
 
 def compile_function(el, nodes: _Nodes) -> Callable[[], float]:
-    """A JSBSim ``<function>`` (or any of its operation elements) as a closure returning a float."""
+    """A JSBSim ``<function>`` (or any of its operation elements) as a closure returning a float.
+
+    Parameters
+    ----------
+    el : lxml element
+        The element.
+    nodes : _Nodes
+        The script's property nodes and its name for messages.
+    """
     tag = {"p": "property", "v": "value"}.get(el.tag, el.tag)  # JSBSim's short forms
     if tag == "function":
         kids = [c for c in el if isinstance(c.tag, str) and c.tag != "description"]
@@ -173,7 +181,15 @@ def _operand(text: str, nodes: _Nodes) -> Callable[[], float]:
 
 
 def compile_condition(el, nodes: _Nodes) -> Callable[[], bool]:
-    """A JSBSim ``<condition>``: test lines ``A op B`` and nested conditions, joined by ``logic`` (AND default)."""
+    """A JSBSim ``<condition>``: test lines ``A op B`` and nested conditions, joined by ``logic`` (AND default).
+
+    Parameters
+    ----------
+    el : lxml element
+        The ``<condition>`` element.
+    nodes : _Nodes
+        The script's property nodes and its name for messages.
+    """
     logic = (el.get("logic") or "AND").upper()
     if logic not in ("AND", "OR"):
         raise ConfigurationError(f"{nodes.what}: condition logic {logic!r} must be AND or OR")
@@ -217,7 +233,31 @@ class _Set:
 
 @dataclass
 class Event:
-    """One ``<event>`` of a script."""
+    """One ``<event>`` of a script, with its run-time state.
+
+    Parameters
+    ----------
+    name : str
+        The event's name.
+    condition : callable
+        ``condition() -> bool``, the compiled ``<condition>``.
+    sets : list
+        Its ``<set>`` actions.
+    delay : float
+        Seconds between the condition becoming true and the actions.
+    persistent : bool
+        Whether the event re-arms when its condition turns false.
+    continuous : bool
+        Whether the actions apply on every frame while the condition holds.
+    notify : list of str
+        Properties printed when the event fires.
+    triggered, notified : bool
+        Whether it has fired, and whether its notification has been given.
+    start_time : float
+        Sim time [s] at which it fired.
+    count : int
+        Notifications so far.
+    """
 
     name: str
     condition: Callable[[], bool]
@@ -303,7 +343,13 @@ class ScriptEvents:
             s.node.set_double_value(v)
 
     def run(self, now: float) -> bool:
-        """One frame at sim time ``now``; False when ``now`` is past the script's end (JSBSim then stops)."""
+        """One frame at sim time ``now``; False when ``now`` is past the script's end (JSBSim then stops).
+
+        Parameters
+        ----------
+        now : float
+            Sim time [s].
+        """
         if now > self.end_time:
             return False
         for ev in self.events:

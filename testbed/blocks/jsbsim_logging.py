@@ -76,15 +76,44 @@ class LogRouter(jsbsim.FGLogger):
         self._line: int | None = None
 
     def set_level(self, level) -> None:
+        """JSBSim's callback: the level of the message that follows.
+
+        Parameters
+        ----------
+        level : int or jsbsim.LogLevel
+            The level.
+        """
         self._level = int(level)
 
     def file_location(self, filename: str, line: int) -> None:
+        """JSBSim's callback: the XML file and line the message is about.
+
+        Parameters
+        ----------
+        filename : str
+            The file.
+        line : int
+            The line.
+        """
         self._file, self._line = filename, line
 
     def format(self, format) -> None:  # noqa: A002 - JSBSim's callback signature
-        pass
+        """JSBSim's callback: terminal formatting (colours), ignored.
+
+        Parameters
+        ----------
+        format : jsbsim.LogFormat
+            The format.
+        """
 
     def message(self, message: str) -> None:
+        """JSBSim's callback: a part of the current message.
+
+        Parameters
+        ----------
+        message : str
+            The text.
+        """
         self._parts.append(message)
 
     def flush(self) -> None:

@@ -42,7 +42,13 @@ _NOT_COMMANDS = ("simulation/", "ic/", "propulsion/set-running", "testbed/")
 
 
 def read_script(path: str | Path):
-    """Parse a JSBSim script safely (no entities, no DTD, no network); return its root element."""
+    """Parse a JSBSim script safely (no entities, no DTD, no network); return its root element.
+
+    Parameters
+    ----------
+    path : str or Path
+        The script (XML).
+    """
     from lxml import etree
 
     p = Path(path)
@@ -66,7 +72,13 @@ def read_script(path: str | Path):
 
 
 def script_commands(root) -> list[str]:
-    """Properties the script's events write that are commands (not ``simulation/...``, ``ic/...``)."""
+    """Properties the script's events write that are commands (not ``simulation/...``, ``ic/...``).
+
+    Parameters
+    ----------
+    root : lxml element
+        The script's root element (:func:`read_script`).
+    """
     out: list[str] = []
     for s in root.find("run").iter("set"):
         p = (s.get("name") or "").strip().lstrip("/")
@@ -81,6 +93,11 @@ def script_frames(root) -> tuple[float, int]:
     The block does not rely on it: it runs until JSBSim's ``run()`` returns False (the script's end) and ends
     the run there as ``completed_early``; this bound (the frames until the time, summed as JSBSim sums it,
     passes ``end``, plus one) only sizes a run of the whole script.
+
+    Parameters
+    ----------
+    root : lxml element
+        The script's root element (:func:`read_script`).
     """
     run = root.find("run")
     dt = float(run.get("dt"))
@@ -333,4 +350,15 @@ class JSBSimScriptBlock(Block):
                 f"{len(self.event_names)} events, commands {self.commands})")
 
     def log_text(self, levels=None) -> str:
+        """JSBSim's messages of the last run as text.
+
+        Parameters
+        ----------
+        levels : sequence of str, optional
+            The levels kept (``("WARN", "ERROR")``); default every message.
+
+        Returns
+        -------
+        str
+        """
         return format_log(self.log, levels)
