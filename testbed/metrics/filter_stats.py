@@ -113,6 +113,7 @@ class FilterStats:
     solve_time_max: float
 
     def as_dict(self) -> dict:
+        """Every field by name (the filter-statistics columns of summary.csv)."""
         return asdict(self)
 
 
@@ -299,6 +300,23 @@ def filter_stats(result: SimulationResult, prefix: str | None = None, *,
     Note that recording an *input* port of the filter stores the signal under
     its source's name: if the filter does not output ``u_nom`` itself, pass the
     nominal controller's output column, ``u_nom="ctrl.u"``.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        The run's recorded signals.
+    prefix : str, optional
+        The filter block's name.
+    status, solve_time, policy, clip : str, optional
+        Columns of the status code, the solve time [s], the policy code and the clip distance.
+    u_nom, u, h : str or sequence of str, optional
+        Columns of the nominal and filtered commands and of the barrier values.
+    bounds : tuple of array_like, optional
+        Command bounds ``(lo, hi)``, shape (m,) each, for the parked-at-a-bound statistics.
+
+    Returns
+    -------
+    FilterStats
     """
     explicit = {"status": status, "u_nom": u_nom, "u": u, "h": h, "solve_time": solve_time, "policy": policy,
                 "clip": clip}

@@ -40,7 +40,21 @@ __all__ = ["BandwidthEstimate", "FrequencyResponse", "agree", "attitude_bandwidt
 @dataclass(frozen=True)
 class FrequencyResponse:
     """``H(f) = Y / U`` on ``f`` [Hz] with its coherence and the standard deviations of phase [rad] and
-    log-gain [relative]."""
+    log-gain [relative].
+
+    Parameters
+    ----------
+    f : ndarray, shape (nf,)
+        Frequencies [Hz].
+    H : ndarray of complex, shape (nf,)
+        The response, in the unit of ``y`` per unit of ``u``.
+    coherence : ndarray, shape (nf,)
+        ``gamma^2`` in [0, 1].
+    sigma_phase : ndarray, shape (nf,)
+        Standard deviation of the phase [rad] (and of the relative gain).
+    n_avg : int
+        Frequency bins averaged per estimate.
+    """
 
     f: np.ndarray
     H: np.ndarray
@@ -50,10 +64,12 @@ class FrequencyResponse:
 
     @property
     def omega(self) -> np.ndarray:
+        """Frequencies [rad/s], shape (nf,)."""
         return 2.0 * np.pi * self.f
 
     @property
     def gain_db(self) -> np.ndarray:
+        """Gain [dB], shape (nf,)."""
         return 20.0 * np.log10(np.abs(self.H))
 
     @property
@@ -67,6 +83,25 @@ def frequency_response(t, u, y, *, f_lo: float, f_hi: float, n_avg: int = 9, inp
     """The frequency response of ``y`` to ``u`` on ``[f_lo, f_hi]`` Hz from one sweep (module docstring).
 
     ``t`` must be uniformly sampled.  The means (and, with ``detrend``, linear trends) are removed first.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times [s], uniform.
+    u, y : array_like, shape (n,)
+        Input (the stick) and output (the pitch attitude), any units.
+    f_lo, f_hi : float
+        The band analysed [Hz] (the sweep's).
+    n_avg : int
+        Neighbouring frequency bins averaged.
+    input_sign : float
+        ``-1`` for a stick whose negative is nose-up.
+    detrend : bool
+        Remove linear trends, not only the means.
+
+    Returns
+    -------
+    FrequencyResponse
     """
     t = np.asarray(t, float)
     u = input_sign * np.asarray(u, float)
@@ -105,7 +140,23 @@ def frequency_response(t, u, y, *, f_lo: float, f_hi: float, n_avg: int = 9, inp
 
 @dataclass(frozen=True)
 class BandwidthEstimate:
-    """MIL-STD-1797A attitude bandwidth figures [rad/s, s] and their standard deviations."""
+    """MIL-STD-1797A attitude bandwidth figures [rad/s, s] and their standard deviations.
+
+    Parameters
+    ----------
+    omega_180 : float
+        Frequency of -180 deg phase [rad/s].
+    omega_bw_phase, omega_bw_gain : float
+        The phase-margin and gain-margin bandwidths [rad/s] (see the module docstring).
+    omega_bw : float
+        The smaller of the two [rad/s].
+    tau_p : float
+        Phase delay [s].
+    sigma_omega_bw, sigma_tau_p : float
+        Standard deviations of ``omega_bw`` [rad/s] and ``tau_p`` [s].
+    limited_by : {"phase", "gain", "none"}
+        Which crossing sets ``omega_bw``.
+    """
 
     omega_180: float
     omega_bw_phase: float
@@ -117,6 +168,17 @@ class BandwidthEstimate:
     limited_by: str
 
     def as_dict(self, prefix: str = "") -> dict[str, float]:
+        """The figures as ``{prefix + name: value}`` (metric columns).
+
+        Parameters
+        ----------
+        prefix : str
+            Prefixed to every name.
+
+        Returns
+        -------
+        dict of str to float
+        """
         return {f"{prefix}{k}": float(getattr(self, k)) for k in
                 ("omega_180", "omega_bw_phase", "omega_bw_gain", "omega_bw", "tau_p", "sigma_omega_bw",
                  "sigma_tau_p")}
@@ -137,6 +199,15 @@ def attitude_bandwidth(fr: FrequencyResponse) -> BandwidthEstimate:
 
     The phase is unwrapped and shifted by a multiple of 360 deg so that its low-frequency end lies in
     (-270, 90] deg.  A figure whose crossing is outside the analysed band is nan.
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+        The response of the pitch attitude to the stick.
+
+    Returns
+    -------
+    BandwidthEstimate
     """
     w = fr.omega
     ph = np.degrees(fr.phase)
@@ -177,6 +248,18 @@ def agree(a: BandwidthEstimate, b: BandwidthEstimate, k: float = 2.0) -> dict[st
     """Whether two estimates' ``omega_bw`` and ``tau_p`` differ by less than ``k`` combined standard deviations.
 
     A difference of exactly zero agrees whatever the scatter (two identical responses).
+
+    Parameters
+    ----------
+    a, b : BandwidthEstimate
+        The two estimates (with and without the filter, say).
+    k : float
+        Number of combined standard deviations allowed.
+
+    Returns
+    -------
+    dict of str to bool
+        For ``omega_bw`` and ``tau_p``.
     """
     out = {}
     for name, sname in (("omega_bw", "sigma_omega_bw"), ("tau_p", "sigma_tau_p")):

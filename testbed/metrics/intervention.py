@@ -38,7 +38,25 @@ __all__ = ["InterventionStats", "closest_approach", "episodes", "intervention_st
 
 @dataclass(frozen=True)
 class InterventionStats:
-    """Result of :func:`intervention_stats` (see the module docstring for each figure)."""
+    """Result of :func:`intervention_stats` (see the module docstring for each figure).
+
+    Parameters
+    ----------
+    duration : float
+        Length of the run [s].
+    fraction_modified : float
+        Fraction of the run's time with the command modified, in [0, 1].
+    max_deviation, rms_deviation : float
+        ``max |u - u_nom|`` and its RMS, in the command's unit.
+    episodes : int
+        Activation episodes.
+    episodes_per_manoeuvre : float
+        ``episodes`` per sustained manoeuvre.
+    jerk_rms, jerk_max : float
+        RMS and largest magnitude of the added command jerk (command unit / s^2).
+    closest_approach : dict of str to float
+        Per limit, ``1 - min h / h(t0)``.
+    """
 
     duration: float
     fraction_modified: float
@@ -51,7 +69,17 @@ class InterventionStats:
     closest_approach: dict = field(default_factory=dict)
 
     def as_dict(self, prefix: str = "") -> dict[str, float]:
-        """Flat ``{prefix + name: value}`` (``closest_approach.<limit>`` for each limit)."""
+        """Flat ``{prefix + name: value}`` (``closest_approach.<limit>`` for each limit).
+
+        Parameters
+        ----------
+        prefix : str
+            Prefixed to every name.
+
+        Returns
+        -------
+        dict of str to float
+        """
         out = {f"{prefix}{k}": float(getattr(self, k)) for k in
                ("fraction_modified", "max_deviation", "rms_deviation", "episodes", "episodes_per_manoeuvre",
                 "jerk_rms", "jerk_max")}
@@ -73,7 +101,17 @@ def _check(t, *arrays) -> tuple[np.ndarray, ...]:
 
 
 def episodes(t, active, merge_gap: float = 0.5) -> list[tuple[float, float]]:
-    """Maximal intervals ``(t_start, t_end)`` where ``active`` holds, gaps shorter than ``merge_gap`` joined."""
+    """Maximal intervals ``(t_start, t_end)`` where ``active`` holds, gaps shorter than ``merge_gap`` joined.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times [s], strictly increasing.
+    active : array_like, shape (n,)
+        Whether the filter modifies the command (truthy above 0.5).
+    merge_gap : float
+        Gaps shorter than this [s] are joined.
+    """
     t, a = _check(t, np.asarray(active, float))
     on = a > 0.5
     out: list[tuple[float, float]] = []
@@ -97,6 +135,17 @@ def closest_approach(h, h0: float | None = None) -> float:
     """``1 - min h / h0`` of a margin signal ``h`` (``>= 0`` inside the limit); ``h0`` defaults to ``h[0]``.
 
     nan when the start is not inside (``h0 <= 0``): no margin was available to use up.
+
+    Parameters
+    ----------
+    h : array_like, shape (n,)
+        The margin over the run, in the limit's unit.
+    h0 : float, optional
+        The margin available at the start.
+
+    Returns
+    -------
+    float
     """
     h = np.asarray(h, float)
     if h.size == 0:

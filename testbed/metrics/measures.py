@@ -107,7 +107,17 @@ class Measure(Criterion):
         return float(getattr(attitude_bandwidth(fr), _HANDLING[self.measure]))
 
     def value(self, result: SimulationResult) -> float:
-        """The figure (NaN when the windowed data holds a NaN)."""
+        """The figure (NaN when the windowed data holds a NaN).
+
+        Parameters
+        ----------
+        result : SimulationResult
+            The run's recorded signals.
+
+        Returns
+        -------
+        float
+        """
         if self.measure in _HANDLING:
             return self._handling(result)
         x = self._column(result, self.signal)
