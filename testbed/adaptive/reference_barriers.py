@@ -54,7 +54,7 @@ class ReferenceBarrier:
     ``terms(x) -> (h, H, a, drift)`` with ``a = B_m' grad H(x)`` (list, one entry
     per reference) and ``drift = grad H(x) . (A_m (x - x_trim) - B_m r_trim)``, so
     that ``H' = drift + a . r`` along the reference model.  Attributes
-    ``relative_degree``, ``L1``, ``M``.
+    ``relative_degree``, ``L1``, ``M``, ``description``.
     """
 
     relative_degree: int = 1
@@ -63,17 +63,62 @@ class ReferenceBarrier:
     description: str = ""
 
     def evaluate(self, x: np.ndarray) -> tuple[float, float, np.ndarray]:  # pragma: no cover - abstract
+        """``(h, H, grad_H)`` at ``x``: the barrier, the last function of its chain and that function's gradient.
+
+        Parameters
+        ----------
+        x : sequence of float, shape (n,)
+            Reference-model state (absolute, in the plant's state units).
+
+        Returns
+        -------
+        tuple
+            ``h``, ``H`` (floats) and ``grad_H`` (ndarray, shape (n,)).
+        """
         raise NotImplementedError
 
     def value(self, x: Sequence[float]) -> tuple[float, float]:
+        """``(h, H)`` at ``x`` (the fast path of the per-step code).
+
+        Parameters
+        ----------
+        x : sequence of float, shape (n,)
+            Reference-model state (absolute, in the plant's state units).
+
+        Returns
+        -------
+        tuple of float
+        """
         h, H, _ = self.evaluate(np.asarray(x, float))
         return h, H
 
     def terms(self, x: Sequence[float]) -> tuple[float, float, list[float], float]:  # pragma: no cover
+        """``(h, H, a, drift)`` at ``x``: ``H' = drift + a . r`` along the reference model.
+
+        Parameters
+        ----------
+        x : sequence of float, shape (n,)
+            Reference-model state (absolute, in the plant's state units).
+
+        Returns
+        -------
+        tuple
+            ``h``, ``H``, ``a`` (list, one entry per reference) and ``drift`` (float).
+        """
         raise NotImplementedError
 
     def terms_full(self, x: Sequence[float]) -> tuple[float, float, list[float], float, list[float]]:
-        """``terms(x)`` and the gradient ``grad H(x)`` as a list."""
+        """``terms(x)`` and the gradient ``grad H(x)`` as a list.
+
+        Parameters
+        ----------
+        x : sequence of float, shape (n,)
+            Reference-model state (absolute, in the plant's state units).
+
+        Returns
+        -------
+        tuple
+        """
         raise NotImplementedError  # pragma: no cover
 
     def _model_data(self, design: MRACDesign) -> None:
@@ -84,7 +129,17 @@ class ReferenceBarrier:
         self._bmr_l = (design.B_m @ design.r_trim).tolist()
 
     def chain(self, x: np.ndarray) -> list[float]:  # pragma: no cover - abstract
-        """``[psi_0, ..., psi_{d-1}]`` at ``x`` (initial-condition checks)."""
+        """``[psi_0, ..., psi_{d-1}]`` at ``x`` (initial-condition checks).
+
+        Parameters
+        ----------
+        x : sequence of float, shape (n,)
+            Reference-model state (absolute, in the plant's state units).
+
+        Returns
+        -------
+        list of float
+        """
         raise NotImplementedError
 
 
@@ -107,6 +162,8 @@ class AffineBarrier(ReferenceBarrier):
         ``gamma_1`` of ``psi_1 = psi_0' + gamma_1 psi_0`` (relative degree 2), 1/s.
     gammas : sequence of float, optional
         ``(gamma_1, ..., gamma_{d-1})`` for any relative degree (overrides ``gamma1``), 1/s.
+    description : str
+        The limit in words, for reports (``"alpha <= 0.35"``).
 
     Notes
     -----
@@ -184,6 +241,23 @@ class AffineBarrier(ReferenceBarrier):
         thousandths of a second times ``q``), which the fin reaches only
         through the pitch rate; ``h >= 0`` then bounds this combination,
         not ``alpha`` alone.
+
+        Parameters
+        ----------
+        design : MRACDesign
+            Reference model and plant class.
+        state : str
+            The limited state.
+        limit : float
+            The limit, in the state's unit.
+        relative_degree : int
+            Relative degree of the chain.
+        gamma1 : float
+            ``gamma_1`` [1/s] (relative degree 2).
+        gammas : sequence of float, optional
+            ``(gamma_1, ..., gamma_{d-1})`` [1/s].
+        decouple : str, optional
+            The state ``s2`` (see above).
         """
         pc = design.plant
         names = pc.state_names
@@ -217,7 +291,23 @@ class AffineBarrier(ReferenceBarrier):
 
     @classmethod
     def lower_limit(cls, design: MRACDesign, state: str, limit: float, **kw) -> AffineBarrier:
-        """``h = x_state - limit`` (``x_state >= limit``)."""
+        """``h = x_state - limit`` (``x_state >= limit``).
+
+        Parameters
+        ----------
+        design : MRACDesign
+            Reference model and plant class.
+        state : str
+            The limited state.
+        limit : float
+            The limit, in the state's unit.
+        **kw
+            As for :meth:`upper_limit`.
+
+        Returns
+        -------
+        AffineBarrier
+        """
         b = cls.upper_limit(design, state, -limit, **kw)
         out = cls(design, -b.c, b.d, relative_degree=b.relative_degree, gamma1=b.gamma1, gammas=b.gammas or None,
                   description=f"{state} >= {limit:g}")
@@ -391,7 +481,20 @@ class PillarBarrier(ReferenceBarrier):
 
 
 def barrier_from_spec(design: MRACDesign, spec: dict) -> ReferenceBarrier:
-    """Build a barrier from ``{"type": "upper_limit" | "lower_limit" | "affine" | "pillar", ...}``."""
+    """Build a barrier from ``{"type": "upper_limit" | "lower_limit" | "affine" | "pillar", ...}``.
+
+    Parameters
+    ----------
+    design : MRACDesign
+        Reference model and plant class.
+    spec : dict
+        ``type`` and the arguments of that barrier's constructor (``state``, ``limit``; ``c``, ``d``;
+        ``center``, ``radius``; gains).
+
+    Returns
+    -------
+    ReferenceBarrier
+    """
     spec = dict(spec)
     kind = spec.pop("type", None)
     try:

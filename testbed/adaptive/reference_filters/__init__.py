@@ -114,6 +114,31 @@ def make_reference_filter(name: str, form: str, design: MRACDesign, barrier: Ref
     Parameters that are ``None`` are ignored; a parameter the form does not
     take is an error naming the form and what it accepts.  ``compiled`` (True, False, "auto") runs it on
     its C form (:meth:`ReferenceFilter.use_c_engine`).
+
+    Parameters
+    ----------
+    name : str
+        Block name.
+    form : str
+        ``standard``, ``buffer``, ``ebr``, ``ebsb``, ``ebsf`` or ``socp``.
+    design : MRACDesign
+        The adaptive controller's design.
+    barrier : ReferenceBarrier
+        The barrier on the reference model.
+    gamma : float
+        Class-K gain of the last level [1/s].
+    r_bounds : sequence, optional
+        The admissible references ``R`` (see :class:`ReferenceFilter`).
+    step_size : float, optional
+        The block's own step [s].
+    compiled : bool or "auto"
+        Run the filter on its C form.
+    **params
+        The form's own parameters (:data:`FORM_PARAMETERS`).
+
+    Returns
+    -------
+    ReferenceFilter
     """
     if form not in FORMS:
         raise ConfigurationError(f"filter {name!r}: form must be one of {list(FORMS)}, got {form!r}")

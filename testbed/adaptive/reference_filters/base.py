@@ -37,11 +37,38 @@ Row = tuple[Sequence[float], float]  # a . r >= b
 
 
 def names(prefix: str, items: Sequence[str]) -> list[str]:
-    """``[prefix]`` for one item, else ``prefix.<item>`` for each."""
+    """``[prefix]`` for one item, else ``prefix.<item>`` for each.
+
+    Parameters
+    ----------
+    prefix : str
+        Port name stem.
+    items : sequence of str
+        The items (references, inputs).
+
+    Returns
+    -------
+    list of str
+    """
     return [prefix] if len(items) == 1 else [f"{prefix}.{n}" for n in items]
 
 
 def positive(owner: str, what: str, v: float, *, zero_ok: bool = False) -> float:
+    """``v`` as a float, checked finite and positive (or zero with ``zero_ok``).
+
+    Parameters
+    ----------
+    owner, what : str
+        Who and what, for the error message.
+    v : float
+        The value.
+    zero_ok : bool
+        Whether 0 is allowed.
+
+    Returns
+    -------
+    float
+    """
     v = float(v)
     if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not zero_ok):
         raise ConfigurationError(f"{owner}: {what} must be {'>= 0' if zero_ok else '> 0'}, got {v}")
@@ -66,6 +93,15 @@ def project_interval(rs: float, rows: Sequence[tuple[float, float]], lo: float =
     bounds are kept (``r`` stays in the set ``R``) and ``r`` is the point of
     ``[lo, hi]`` closest to the rows' interval (to their midpoint when the
     rows contradict each other; ``r*`` clipped when a row has no authority).
+
+    Parameters
+    ----------
+    rs : float
+        The command ``r*``.
+    rows : sequence of (float, float)
+        Rows ``(a_i, b_i)`` of ``a_i r >= b_i``.
+    lo, hi : float
+        The bounds of ``r``.
     """
     low, high = lo, hi
     row_low, row_high = -math.inf, math.inf
@@ -89,7 +125,17 @@ def project_interval(rs: float, rows: Sequence[tuple[float, float]], lo: float =
 
 
 def project_halfspace(rs: Sequence[float], a: Sequence[float], b: float) -> tuple[list[float], float]:
-    """Minimize ``|r - r*|^2`` subject to ``a^T r >= b``: ``r = r* + max(0, b - a^T r*) a / |a|^2``."""
+    """Minimize ``|r - r*|^2`` subject to ``a^T r >= b``: ``r = r* + max(0, b - a^T r*) a / |a|^2``.
+
+    Parameters
+    ----------
+    rs : sequence of float
+        The command ``r*``, shape (p,).
+    a : sequence of float
+        Row, shape (p,).
+    b : float
+        Right-hand side.
+    """
     s = b - _dot(a, rs)
     if s <= 0.0:
         return list(rs), INACTIVE
@@ -108,6 +154,17 @@ def project_box_halfspace(rs: Sequence[float], a: Sequence[float], b: float, lo:
     smallest ``mu >= 0`` for which the row holds; ``a . r(mu)`` is
     non-decreasing and piecewise linear in ``mu``, so ``mu`` follows from its
     breakpoints.  Infeasible (``a . r(inf) < b``): ``r(inf)``, ``INFEASIBLE``.
+
+    Parameters
+    ----------
+    rs : sequence of float
+        The command ``r*``, shape (p,).
+    a : sequence of float
+        Row, shape (p,).
+    b : float
+        Right-hand side.
+    lo, hi : sequence of float
+        Bounds of ``r``, shape (p,) each.
     """
     p = len(rs)
     r0 = [min(max(rs[i], lo[i]), hi[i]) for i in range(p)]
@@ -141,7 +198,17 @@ def project_box_halfspace(rs: Sequence[float], a: Sequence[float], b: float, lo:
 
 def project_two_halfspaces(rs: Sequence[float], a1: Sequence[float], b1: float, a2: Sequence[float], b2: float
                            ) -> tuple[list[float], float]:
-    """Minimize ``|r - r*|^2`` subject to ``a1^T r >= b1`` and ``a2^T r >= b2`` (the KKT cases in closed form)."""
+    """Minimize ``|r - r*|^2`` subject to ``a1^T r >= b1`` and ``a2^T r >= b2`` (the KKT cases in closed form).
+
+    Parameters
+    ----------
+    rs : sequence of float
+        The command ``r*``, shape (p,).
+    a1, a2 : sequence of float
+        Rows, shape (p,) each.
+    b1, b2 : float
+        Right-hand sides.
+    """
     s1 = b1 - _dot(a1, rs)
     s2 = b2 - _dot(a2, rs)
     if s1 <= 0.0 and s2 <= 0.0:
@@ -201,6 +268,13 @@ def project_polytope(rs: Sequence[float], rows: Sequence[Row]) -> tuple[list[flo
     feasible with non-negative multipliers is the optimum.  Meant for the few
     rows of a reference filter with bounds (dimension 2 or 3, at most a dozen rows).
     No such set: the rows are infeasible; ``r*`` projected on the most violated row.
+
+    Parameters
+    ----------
+    rs : sequence of float
+        The command ``r*``, shape (p,).
+    rows : sequence of (a, b)
+        Rows ``a . r >= b``, ``a`` of shape (p,).
     """
     from itertools import combinations
 
@@ -230,7 +304,17 @@ def project_polytope(rs: Sequence[float], rows: Sequence[Row]) -> tuple[list[flo
 
 
 def mrac_inputs(design: MRACDesign) -> list[Port]:
-    """Ports for the MRAC's current control parts: ``u_fb`` / ``u_fb.<i>`` and ``theta_r.<r>.<i>``."""
+    """Ports for the MRAC's current control parts: ``u_fb`` / ``u_fb.<i>`` and ``theta_r.<r>.<i>``.
+
+    Parameters
+    ----------
+    design : MRACDesign
+        The adaptive controller's design.
+
+    Returns
+    -------
+    list of Port
+    """
     pc = design.plant
     ports = [Port(nm, u, 0.0, "MRAC r-independent control part") for nm, u in
              zip(names("u_fb", pc.input_names), pc.input_units)]
@@ -323,14 +407,34 @@ class ReferenceFilter(PythonBlock):
 
     # -- engine ----------------------------------------------------------------
     def c_form(self, *, step_size: float | None = None):
-        """The :class:`~testbed.native.cform.CForm` of this filter alone (:mod:`testbed.adaptive.cform`)."""
+        """The :class:`~testbed.native.cform.CForm` of this filter alone (:mod:`testbed.adaptive.cform`).
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The export's communication step [s].
+
+        Returns
+        -------
+        CForm
+        """
         from testbed.adaptive.cform import reference_form
 
         return reference_form(self)
 
     def c_form_with(self, controller):
         """The C form of ``controller`` (the :class:`~testbed.adaptive.mrac.MRACBlock` this filter feeds) and this
-        filter as one block (:func:`testbed.adaptive.cform.adaptive_form`)."""
+        filter as one block (:func:`testbed.adaptive.cform.adaptive_form`).
+
+        Parameters
+        ----------
+        controller : MRACBlock
+            The adaptive controller.
+
+        Returns
+        -------
+        CForm
+        """
         from testbed.adaptive.cform import adaptive_form
 
         return adaptive_form(controller, self)
@@ -340,6 +444,15 @@ class ReferenceFilter(PythonBlock):
 
         The C repeats this class's arithmetic (the robust form solves its SOCP with the project's
         interior-point solver instead of clarabel); :attr:`engine` says which engine runs and why.
+
+        Parameters
+        ----------
+        compiled : bool or "auto"
+            True requires the C engine, False keeps Python, "auto" uses C when a compiler is available.
+
+        Returns
+        -------
+        EngineInfo
         """
         self.engine = attach_c_engine(self, self.c_form, compiled, f"reference filter {self.name!r}")
         return self.engine
@@ -358,17 +471,55 @@ class ReferenceFilter(PythonBlock):
 
     # -- pieces ----------------------------------------------------------------
     def split(self, u: Sequence[float]):
-        """``(r*, x_m, x_p)`` slices of the input list."""
+        """``(r*, x_m, x_p)`` slices of the input list.
+
+        Parameters
+        ----------
+        u : sequence of float
+            The block's inputs: ``r*`` (p), ``x_m`` (n), ``x_p`` (n), then the form's extra inputs.
+
+        Returns
+        -------
+        tuple of sequence of float
+        """
         p, n = self.p, self.n
         return u[:p], u[p:p + n], u[p + n:p + 2 * n]
 
     def model_row(self, xm: Sequence[float], gamma: float, delta: float) -> tuple[float, float, Sequence[float], float]:
-        """``(h_m, H_m, a, b)``: condition (C) at ``x_m`` as the row ``a . r >= b``."""
+        """``(h_m, H_m, a, b)``: condition (C) at ``x_m`` as the row ``a . r >= b``.
+
+        Parameters
+        ----------
+        xm : sequence of float, shape (n,)
+            Reference-model state.
+        gamma : float
+            Class-K gain of the last level [1/s].
+        delta : float
+            The form's tightening of the row (buffer), in the row's unit.
+
+        Returns
+        -------
+        tuple
+            ``h_m``, ``H_m`` (floats), ``a`` (p,) and ``b`` (float).
+        """
         hm, Hm, a, drift = self.barrier.terms(xm)
         return hm, Hm, a, delta - gamma * Hm - drift
 
     def project(self, rs: Sequence[float], rows: Sequence[Row]) -> tuple[list[float], float]:
-        """Closed-form minimizer of ``|r - r*|^2`` over one or two rows and the bounds ``R``."""
+        """Closed-form minimizer of ``|r - r*|^2`` over one or two rows and the bounds ``R``.
+
+        Parameters
+        ----------
+        rs : sequence of float, shape (p,)
+            The command ``r*``.
+        rows : sequence of (a, b)
+            Rows ``a . r >= b``, ``a`` of shape (p,).
+
+        Returns
+        -------
+        tuple
+            ``r`` (list of p floats) and the status code.
+        """
         if self.p == 1:
             r, st = project_interval(rs[0], [(a[0], b) for a, b in rows], self._lo[0], self._hi[0])
             return [r], st
@@ -384,11 +535,33 @@ class ReferenceFilter(PythonBlock):
 
     # -- per step ----------------------------------------------------------------
     def rows(self, u: Sequence[float]):  # pragma: no cover - abstract
-        """``(rows, (h_m, H_m, h_p, H_p), buffer, gamma, extra)`` of the form at inputs ``u`` (no state change)."""
+        """``(rows, (h_m, H_m, h_p, H_p), buffer, gamma, extra)`` of the form at inputs ``u`` (no state change).
+
+        Parameters
+        ----------
+        u : sequence of float
+            The block's inputs: ``r*`` (p), ``x_m`` (n), ``x_p`` (n), then the form's extra inputs.
+
+        Returns
+        -------
+        tuple
+        """
         raise NotImplementedError
 
     def solve(self, t: float, u: Sequence[float]):
-        """``(r, status, buffer, gamma, (h_m, H_m, h_p, H_p), extra)``."""
+        """``(r, status, buffer, gamma, (h_m, H_m, h_p, H_p), extra)``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        u : sequence of float
+            The block's inputs: ``r*`` (p), ``x_m`` (n), ``x_p`` (n), then the form's extra inputs.
+
+        Returns
+        -------
+        tuple
+        """
         rows, hs, buffer, gamma, extra = self.rows(u)
         r, st = self.project(u[:self.p], rows)
         return r, st, buffer, gamma, hs, extra
@@ -410,6 +583,18 @@ class ReferenceFilter(PythonBlock):
         return out
 
     def constraint_residual(self, u: Sequence[float], r: Sequence[float]) -> float:
-        """Smallest residual ``a . r - b`` of this form's rows at inputs ``u`` (``>= 0``: the constraint holds)."""
+        """Smallest residual ``a . r - b`` of this form's rows at inputs ``u`` (``>= 0``: the constraint holds).
+
+        Parameters
+        ----------
+        u : sequence of float
+            The block's inputs: ``r*`` (p), ``x_m`` (n), ``x_p`` (n), then the form's extra inputs.
+        r : sequence of float, shape (p,)
+            A reference.
+
+        Returns
+        -------
+        float
+        """
         rows = self.rows(list(u))[0]
         return min(_dot(a, r) - b for a, b in rows)

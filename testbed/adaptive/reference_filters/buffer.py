@@ -30,6 +30,9 @@ class StaticBufferFilter(ReferenceFilter):
     ----------
     delta : float
         ``Delta >= 0``, unit of ``H`` per second.
+    **kw
+        Passed to :class:`~testbed.adaptive.reference_filters.base.ReferenceFilter` (``gamma``, ``r_bounds``,
+        ``step_size``).
     """
 
     form = "buffer"

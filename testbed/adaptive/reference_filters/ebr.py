@@ -29,6 +29,9 @@ class EBRFilter(ReferenceFilter):
         ``gamma_0 > 0``, ``gamma_min > 0``, 1/s (the base ``gamma`` is not used).
     eps : float
         ``eps >= 0``, per unit of ``h``.
+    **kw
+        Passed to :class:`~testbed.adaptive.reference_filters.base.ReferenceFilter` (``gamma``, ``r_bounds``,
+        ``step_size``).
     """
 
     form = "ebr"
@@ -41,7 +44,13 @@ class EBRFilter(ReferenceFilter):
         self.gmin = positive(owner, "gamma_min", gamma_min)
 
     def gamma_of(self, hm: float, hp: float) -> float:
-        """``gamma(e_h)`` with ``e_h = hm - hp`` (exponent capped at 50)."""
+        """``gamma(e_h)`` with ``e_h = hm - hp`` (exponent capped at 50).
+
+        Parameters
+        ----------
+        hm, hp : float
+            The barrier at the reference model and at the plant.
+        """
         return self.g0 * math.exp(min(-self.eps * (hm - hp), 50.0)) + self.gmin
 
     def rows(self, u):

@@ -103,6 +103,9 @@ class EBSBFilter(ReferenceFilter):
         ``delta >= 0``, the buffer's value once the error has vanished (unit of ``H`` per second).
     rate_tau : float
         Time constant of the rate's low-pass, s (``0``: the raw difference).
+    **kw
+        Passed to :class:`~testbed.adaptive.reference_filters.base.ReferenceFilter` (``gamma``, ``r_bounds``,
+        ``step_size``).
     """
 
     form = "ebsb"

@@ -56,6 +56,9 @@ class EBSFFilter(ReferenceFilter):
         Minimum window width, unit of ``H``.
     kappa_w : float, optional
         Window growth per unit of ``|e_x|`` (default the barrier's ``L1``).
+    **kw
+        Passed to :class:`~testbed.adaptive.reference_filters.base.ReferenceFilter` (``gamma``, ``r_bounds``,
+        ``step_size``).
     """
 
     form = "ebsf"

@@ -98,6 +98,9 @@ class RobustSOCPFilter(ReferenceFilter):
         Use the structured bounds (needs the ``u_fb`` and ``theta_r`` inputs).
     tol, max_iter
         Clarabel tolerances (feasibility and gaps) and iteration limit.
+    **kw
+        Passed to :class:`~testbed.adaptive.reference_filters.base.ReferenceFilter` (``gamma``, ``r_bounds``,
+        ``step_size``).
     """
 
     form = "socp"
@@ -208,7 +211,13 @@ class RobustSOCPFilter(ReferenceFilter):
         return dist, cr
 
     def terms(self, u) -> tuple[np.ndarray, float, float, float, tuple[float, float, float, float]]:
-        """``(a, c, beta, Delta, (h_m, H_m, h_p, H_p))`` of the robust row ``a' rho - c |rho| >= -beta``."""
+        """``(a, c, beta, Delta, (h_m, H_m, h_p, H_p))`` of the robust row ``a' rho - c |rho| >= -beta``.
+
+        Parameters
+        ----------
+        u : sequence of float
+            The block's inputs (see :meth:`ReferenceFilter.rows`).
+        """
         p, n = self.p, self.n
         xm = np.asarray(u[p:p + n], float)
         xp = np.asarray(u[p + n:p + 2 * n], float)
