@@ -45,7 +45,13 @@ CA = CD = 0.3  #: acceleration / deceleration bound as a fraction of g
 
 
 def rolling_resistance(v):
-    """``Fr(v) = f0 + f1 v + f2 v^2`` [N] (works on floats, arrays and casadi SX)."""
+    """``Fr(v) = f0 + f1 v + f2 v^2`` [N] (works on floats, arrays and casadi SX).
+
+    Parameters
+    ----------
+    v : float, ndarray or casadi.SX
+        Ego speed [m/s].
+    """
     return F0 + F1 * v + F2 * v * v
 
 
@@ -97,6 +103,15 @@ def case1_filter(*, backend: str = "active_set", compiled="auto", policy=None) -
     ``(u - Fr)^2 / m^2 + 1e-2 delta^2`` up to a constant; the filter's convention
     ``(u - u*)' W (u - u*) + p delta^2`` with ``W = 2/m^2``, ``p = 2e-2`` is the same cost times 2,
     hence the same minimiser.
+
+    Parameters
+    ----------
+    backend : str
+        QP backend (``active_set``, ``clarabel``, ...).
+    compiled : bool or "auto"
+        Run the filter step compiled to C (True), in Python (False) or C when a compiler is found.
+    policy : InfeasibilityPolicy, optional
+        Default the slack policy.
     """
     cbf, clf = case1_barriers()
     return SafetyFilter(acc_model(), [cbf], clf=[clf], weight=2.0 / M**2, backend=backend, compiled=compiled,
@@ -187,6 +202,21 @@ def run_case1(*, backend: str = "active_set", compiled="auto", dt: float = 0.02,
               x0=(0.0, 20.0, 100.0), substeps: int = 10) -> dict[str, np.ndarray]:
     """Case 1 through the co-simulation core.
 
+    Parameters
+    ----------
+    backend : str
+        QP backend of the filter.
+    compiled : bool or "auto"
+        Run the filter step compiled to C (True), in Python (False) or C when a compiler is found.
+    dt : float
+        Communication step [s].
+    t_end : float
+        Run length [s].
+    x0 : tuple of float
+        Initial ``(p [m], v [m/s], z [m])``.
+    substeps : int
+        RK4 substeps of the plant per step.
+
     Returns
     -------
     dict of str to ndarray
@@ -217,7 +247,13 @@ def run_case1(*, backend: str = "active_set", compiled="auto", dt: float = 0.02,
 
 
 def case2_filter(*, compiled="auto") -> SafetyFilter:
-    """The case-2 explicit filter: ``h = z - 1.8 v``, ``alpha(h) = h``, no bounds, ``H = 1``."""
+    """The case-2 explicit filter: ``h = z - 1.8 v``, ``alpha(h) = h``, no bounds, ``H = 1``.
+
+    Parameters
+    ----------
+    compiled : bool or "auto"
+        Run the filter step compiled to C (True), in Python (False) or C when a compiler is found.
+    """
     model = acc_model(with_position=False, bounds=False, v0=V0_CASE2)
     cbf = ZeroingCBF(lambda m: m["z"] - TH * m["v"], Linear(1.0), name="h")
     return SafetyFilter(model, [cbf], weight=1.0, backend="closed_form", compiled=compiled, name="acc_explicit")
@@ -226,6 +262,17 @@ def case2_filter(*, compiled="auto") -> SafetyFilter:
 def run_case2(*, compiled="auto", t_end: float = 25.0, x0=(20.0, 100.0), rtol: float = 1e-10,
               atol: float = 1e-10) -> dict[str, np.ndarray]:
     """Case 2 in continuous time: ``x' = f(x) + g(x) u(x)`` with the closed-form filter inside the RHS.
+
+    Parameters
+    ----------
+    compiled : bool or "auto"
+        Run the filter step compiled to C (True), in Python (False) or C when a compiler is found.
+    t_end : float
+        Run length [s].
+    x0 : tuple of float
+        Initial ``(v [m/s], z [m])``.
+    rtol, atol : float
+        Tolerances of scipy's RK45.
 
     Returns
     -------

@@ -41,7 +41,15 @@ __all__ = ["PNGuidance", "SeparationMonitor", "acceleration_gain"]
 
 
 def acceleration_gain(V: float | None = None, altitude: float = 0.0) -> float:
-    """``K_a`` [m/s^2 per rad]: steady lateral acceleration per radian of incidence of the planar missile."""
+    """``K_a`` [m/s^2 per rad]: steady lateral acceleration per radian of incidence of the planar missile.
+
+    Parameters
+    ----------
+    V : float, optional
+        Airspeed [m/s]; default the model's.
+    altitude : float
+        Altitude [m] (the air density).
+    """
     import numpy as np
 
     from testbed.models import get_model

@@ -177,6 +177,19 @@ def alpha_barrier(gamma1: float, gamma2: float | None = None, alpha_max_deg: flo
 
     ``gamma2=None`` for the relative-degree-1 CBF of the ``fin_lift="full"`` model; ``actuator_gains``
     ``(gamma_3, gamma_4)`` for the relative-degree-4 HOCBF of the actuator-aware model.
+
+    Parameters
+    ----------
+    gamma1, gamma2 : float
+        Gains of the first two levels [1/s] (``gamma2`` None: relative degree 1).
+    alpha_max_deg : float
+        The angle-of-attack limit [deg].
+    actuator_gains : sequence of float, optional
+        ``(gamma_3, gamma_4)`` [1/s] of the actuator-aware design.
+
+    Returns
+    -------
+    ZeroingCBF
     """
     a_max = float(alpha_max_deg) * _DEG
     if actuator_gains is not None:
@@ -211,9 +224,17 @@ def alpha_filter(gamma1: float, gamma2: float, *, alpha_max_deg: float = ALPHA_M
         What to do when the actuator limit makes the HOCBF row infeasible.
     backend, compiled
         As for :class:`~testbed.filters.SafetyFilter`.
+    name : str
+        The filter's name.
     actuator : bool
         The actuator-aware design (states ``delta``, ``delta_dot`` too; ports ``delta``, ``delta_dot``,
         ``delta_m``): relative degree 4, gains ``(gamma1, gamma2, *actuator_gains)``.
+    actuator_gains : sequence of float
+        ``(gamma_3, gamma_4)`` [1/s] of the actuator-aware design.
+
+    Returns
+    -------
+    SafetyFilter
     """
     if policy not in ("slack", "clip"):
         raise ConfigurationError(f"missile filter: policy must be 'slack' or 'clip', got {policy!r}")
@@ -365,6 +386,21 @@ class IdealAlphaLoop(PythonBlock):
     missile's short period without actuator (the fin at its command), integrated over each step by RK4
     (``substeps`` per step, the command held): what the gain pair would give if the fin followed its
     command at once, the trajectory the actuator-aware design should reproduce on the real plant.
+
+    Parameters
+    ----------
+    name : str
+        Block name.
+    gamma1, gamma2 : float
+        The HOCBF gains [1/s].
+    alpha_max_deg, delta_max_deg : float
+        Angle-of-attack and fin limits [deg].
+    K_alpha, K_q : float
+        Gains of the attitude controller's outer (alpha) and inner (pitch-rate) loops [1/s].
+    substeps : int
+        RK4 substeps per step.
+    step_size : float, optional
+        The block's own step [s].
     """
 
     def __init__(self, name: str = "ideal", *, gamma1: float, gamma2: float, alpha_max_deg: float = ALPHA_MAX_DEG,
@@ -426,8 +462,16 @@ def run_case(gamma1: float, gamma2: float, *, fmu_path=None, alpha_ref_deg: Sequ
         The reference is ``alpha_ref_deg[i]`` from ``times[i]`` on (0 before ``times[0]``) [deg, s].
     t_end, dt : float
         Run length and communication step [s].
+    alpha_max_deg, delta_max_deg : float
+        Angle-of-attack and fin limits [deg].
+    K_alpha, K_q : float
+        Gains of the attitude controller [1/s].
     filtered : bool
         Without the filter the nominal command goes to the plant, clipped to the actuator limit.
+    fin_lift : {"measured", "neglect", "full"}
+        Design model variant (:func:`missile_design_model`).
+    compiled : bool or "auto"
+        Run the filter step compiled to C.
 
     Returns
     -------
