@@ -55,12 +55,24 @@ AXES = ("x", "y", "z")
 def certificate(width: float, a1: float, a2: float, d_max: float, u_max: float, damping: float = 0.0
                 ) -> tuple[float, float]:
     """The two joint-feasibility margins of one axis (module docstring): ``(a1 a2 W - 2 d_max,
-    """ax - d_max - a1 W max(a1 - D, 0))``; both ``>= 0`` certify feasibility on the whole safe set.
+    u_max - d_max - a1 W max(a1 - D, 0))``; both ``>= 0`` certify feasibility on the whole safe set.
 
     Parameters
     ----------
     width : float
         Width ``W`` of the box along the axis [m].
+    a1, a2 : float
+        The class-K gains of the chain [1/s].
+    d_max : float
+        Bound of the input disturbance [m/s^2].
+    u_max : float
+        Input bound [m/s^2].
+    damping : float
+        Damping ``D`` of the axis [1/s].
+
+    Returns
+    -------
+    tuple of float
     """
     return a1 * a2 * width - 2.0 * d_max, u_max - d_max - a1 * width * max(a1 - damping, 0.0)
 

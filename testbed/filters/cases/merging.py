@@ -131,7 +131,13 @@ class OCReference:
     cost: float
 
     def at(self, t: float) -> tuple[float, float, float]:
-        """``(x*, v*, u*)`` at time ``t`` (held at the terminal values after ``t0 + T``)."""
+        """``(x*, v*, u*)`` at time ``t`` (held at the terminal values after ``t0 + T``).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        """
         tau = min(max(t - self.t0, 0.0), self.T)
         a, T, v0 = self.a, self.T, self.v0
         u = a * (tau - T)
@@ -145,7 +151,19 @@ class OCReference:
 
 def unconstrained_optimum(t0: float, v0: float, L: float, beta: float) -> OCReference:
     """Solve eq. (32) without constraints (module docstring): ``a = (v0 - sqrt(v0^2 + 2 beta T^2)) / T^2`` and
-    ``v0 T - a T^3 / 3 = L`` for ``T`` (bisection; the left side grows with ``T``)."""
+    ``v0 T - a T^3 / 3 = L`` for ``T`` (bisection; the left side grows with ``T``).
+
+    Parameters
+    ----------
+    t0 : float
+        Arrival time at the control zone [s].
+    v0 : float
+        Arrival speed [m/s].
+    L : float
+        Length of the control zone [m].
+    beta : float
+        Weight of the travel time against the energy.
+    """
     if not (v0 > 0 and L > 0 and beta >= 0):
         raise ConfigurationError(f"unconstrained optimum needs v0 > 0, L > 0, beta >= 0, got {v0}, {L}, {beta}")
 
@@ -194,6 +212,15 @@ def merging_filter(par: MergingParameters = MergingParameters(), *, compiled: bo
     is one), ``xm, vm, onm`` (FIFO predecessor in the other lane), ``vs, us`` (CLF target speed and its rate).
     Rows ``rear``, ``merge``, ``vmax``, ``vmin``; CLF row ``clf``; bounds ``[u_min, u_max]``; cost
     ``(u - u_nom)^2 + p delta^2`` (``u_nom`` = ``u_ref``).
+
+    Parameters
+    ----------
+    par : MergingParameters
+        The problem data (bounds, safe distances, CLF rate).
+    compiled : bool or "auto"
+        Run the QP compiled to C.
+    name : str
+        The filter's name.
     """
     from testbed.filters import SafetyFilter, Slack
 
