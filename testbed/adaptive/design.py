@@ -196,32 +196,49 @@ class PlantClass:
 
     @property
     def n(self) -> int:
+        """Number of states."""
         return self.A0.shape[0]
 
     @property
     def m(self) -> int:
+        """Number of inputs."""
         return self.B.shape[1]
 
     @property
     def q(self) -> int:
+        """Number of uncertain parameters."""
         return self.theta_nominal.size
 
     @property
     def k(self) -> int:
+        """Size of the regressor ``Phi(x)`` (0 without one)."""
         return self.N.shape[2]
 
     def phi(self) -> Callable[[np.ndarray], np.ndarray] | None:
+        """The regressor function ``Phi(x) -> ndarray (k,)``, None without one."""
         return REGRESSORS[self.regressor][0] if self.regressor else None
 
     def W(self, x: np.ndarray) -> np.ndarray:
-        """The regressor matrix ``W(x)`` (m, q) at the absolute state ``x``."""
+        """The regressor matrix ``W(x)`` (m, q) at the absolute state ``x``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            Absolute state.
+        """
         z = np.asarray(x, float) - self.x_trim
         phi = np.asarray(self.phi()(x), float) if self.regressor else np.zeros(0)
         cols = [self.M[i] @ z + self.N[i] @ phi for i in range(self.q)]
         return np.column_stack(cols) if cols else np.zeros((self.m, 0))
 
     def A_true(self, theta: Sequence[float]) -> np.ndarray:
-        """State matrix of the linear part at ``theta``: ``A0 - B sum_i theta_i M_i``."""
+        """State matrix of the linear part at ``theta``: ``A0 - B sum_i theta_i M_i``.
+
+        Parameters
+        ----------
+        theta : sequence of float
+            Uncertain parameters, shape (q,).
+        """
         th = np.asarray(theta, float).reshape(-1)
         return self.A0 - self.B @ np.einsum("i,imn->mn", th, self.M) if self.q else self.A0.copy()
 
@@ -232,7 +249,19 @@ class PlantClass:
         return [(lam, np.array(th, float)) for lam in lams for th in itertools.product(*axes)]
 
     def xdot(self, x: np.ndarray, u: np.ndarray, lam: float, theta: Sequence[float]) -> np.ndarray:
-        """``x'`` of (1) at absolute state ``x`` and absolute input ``u`` (for tests and reference runs)."""
+        """``x'`` of (1) at absolute state ``x`` and absolute input ``u`` (for tests and reference runs).
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,)
+            Absolute state.
+        u : ndarray, shape (m,)
+            Absolute input.
+        lam : float
+            Control effectiveness.
+        theta : sequence of float
+            Uncertain parameters, shape (q,).
+        """
         z = np.asarray(x, float) - self.x_trim
         v = np.asarray(u, float) - self.u_trim
         return self.A0 @ z + self.B @ (lam * v - self.W(x) @ np.asarray(theta, float).reshape(-1))
@@ -272,7 +301,27 @@ def linear_plant_class(A, B, *, state_names, input_names, lam_nominal: float = 1
                        lam_range: Sequence[float] = (1.0, 1.0), x_trim=None, u_trim=None,
                        state_units=None, input_units=None, matched_ranges: dict | None = None) -> PlantClass:
     """A linear plant ``z' = A z + B (lam v - theta' z)``: uncertain effectiveness and, with
-    ``matched_ranges = {state: [lo, hi]}``, matched state-feedback perturbations (changed stiffness or damping)."""
+    ``matched_ranges = {state: [lo, hi]}``, matched state-feedback perturbations (changed stiffness or damping).
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix in deviation coordinates [1/s].
+    B : array_like, shape (n, m)
+        Input matrix.
+    state_names, input_names : sequence of str
+        Port names.
+    lam_nominal : float
+        Nominal effectiveness.
+    lam_range : sequence of float
+        Bounds ``(lo, hi)`` of the control effectiveness.
+    x_trim, u_trim : array_like, optional
+        Operating point (absolute units).
+    state_units, input_units : sequence of str, optional
+        Units.
+    matched_ranges : dict, optional
+        ``{state: [lo, hi]}``: matched state-feedback perturbations and their ranges.
+    """
     A = _mat("A", A)
     B = np.asarray(B, float)
     B = B.reshape(A.shape[0], -1)
@@ -291,6 +340,13 @@ def point_mass_plant_class(*, m_nominal: float = 1.0, k_nominal: float = 0.0, b_
     ``F(x) = [p, Phi(x)]`` and ``Phi = p (p . v)/|p|^2`` (regressor ``"radial_damping"``).
     The ranges of ``m`` (kg), ``k`` (N/m), ``b`` (N s/m) give the bounds of
     ``lam`` and ``theta`` (their products and quotients are monotone).
+
+    Parameters
+    ----------
+    m_nominal, k_nominal, b_nominal : float
+        Nominal mass [kg], stiffness [N/m] and damping [N s/m].
+    m_range, k_range, b_range : sequence of float
+        Their ranges ``(lo, hi)``.
     """
     A0 = np.block([[np.zeros((2, 2)), np.eye(2)], [np.zeros((2, 2)), np.zeros((2, 2))]])
     B = np.vstack([np.zeros((2, 2)), np.eye(2)])
@@ -324,6 +380,19 @@ def missile_plant_class(*, V: float | None = None, altitude: float = 0.0, actuat
     effectiveness ``Lambda`` acts on the commanded deflection, i.e. on ``B``.
     Speed ``V`` (m/s, default the data file's) and ``altitude`` (m) set the
     flight condition; ``lam`` is the uncertain effectiveness.
+
+    Parameters
+    ----------
+    V : float, optional
+        Speed [m/s].
+    altitude : float
+        Altitude [m].
+    actuator : bool
+        Include the fin actuator (see above).
+    lam_range : sequence of float
+        Bounds ``(lo, hi)`` of the control effectiveness.
+    matched_ranges : dict, optional
+        ``{state: [lo, hi]}``: matched state-feedback perturbations and their ranges.
     """
     from testbed.models import get_model
 
@@ -352,6 +421,19 @@ def jsbsim_pitch_plant_class(*, aircraft: str, design: str, lam_range: Sequence[
     (:func:`testbed.envelope.design.load_design`: JSBSim trim and
     ``FGLinearization``).  The phugoid, the actuator and the FCS are
     unmodelled dynamics for the adaptive controller.
+
+    Parameters
+    ----------
+    aircraft : str
+        The aircraft.
+    design : str
+        The design of ``design_models.toml`` (``pitch.<name>``).
+    lam_range : sequence of float
+        Bounds ``(lo, hi)`` of the control effectiveness.
+    aircraft_path : str, optional
+        A folder holding ``aircraft/``.
+    matched_ranges : dict, optional
+        ``{state: [lo, hi]}``: matched state-feedback perturbations and their ranges.
     """
     from testbed.envelope.design import load_design
 
@@ -372,7 +454,14 @@ PLANT_CLASSES: dict[str, Callable[..., PlantClass]] = {
 
 
 def plant_class(spec: dict) -> PlantClass:
-    """Build a :class:`PlantClass` from ``{"class": NAME, **keyword arguments}``."""
+    """Build a :class:`PlantClass` from ``{"class": NAME, **keyword arguments}``.
+
+    Parameters
+    ----------
+    spec : dict
+        ``class`` (a key of :data:`PLANT_CLASSES`: ``linear``, ``point_mass``, ``missile``, ``jsbsim_pitch``) and
+        the keyword arguments of that builder.
+    """
     spec = dict(spec)
     name = spec.pop("class", None)
     if name not in PLANT_CLASSES:
@@ -440,7 +529,15 @@ def reference_model(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, method: str 
 
 
 def lyapunov_P(A_m: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """``P = P' > 0`` solving ``A_m' P + P A_m = -Q`` (python-control ``lyap``)."""
+    """``P = P' > 0`` solving ``A_m' P + P A_m = -Q`` (python-control ``lyap``).
+
+    Parameters
+    ----------
+    A_m : ndarray, shape (n, n)
+        The reference model (Hurwitz).
+    Q : ndarray, shape (n, n)
+        Symmetric positive definite.
+    """
     import control
 
     P = np.asarray(control.lyap(A_m.T, Q), float)
@@ -455,6 +552,19 @@ def ideal_gains(pc: PlantClass, K: np.ndarray, K_r: np.ndarray, lam: float, thet
     """Ideal gains ``(theta_x* (n, m), theta_r* (p, m), theta_f* (k, m))`` at ``(lam, theta)``.
 
     ``K`` is relative to ``A0`` (``A_m = A0 - B K``).
+
+    Parameters
+    ----------
+    pc : PlantClass
+        The plant class.
+    K : ndarray, shape (m, n)
+        State-feedback gain of the reference model.
+    K_r : ndarray, shape (m, p)
+        Reference gain.
+    lam : float
+        Control effectiveness.
+    theta : sequence of float
+        Uncertain parameters, shape (q,).
     """
     th = np.asarray(theta, float).reshape(-1)
     Mx = np.einsum("i,imn->mn", th, pc.M) if pc.q else np.zeros((pc.m, pc.n))
@@ -484,6 +594,8 @@ class MRACDesign:
         Initial estimates (ideal gains of the nominal plant).
     bounds : dict
         ``{"x": (lo, hi), "r": (lo, hi), "f": (lo, hi)}`` element-wise projection bounds.
+    projection : {"box", "none"}
+        The projection operator of the adaptive laws (:mod:`testbed.adaptive.projection`).
     reference_names : tuple of str
         Names of the references (the tracked states).
     r_trim : ndarray (p,)
@@ -511,18 +623,29 @@ class MRACDesign:
 
     @property
     def n(self) -> int:
+        """Number of plant states."""
         return self.plant.n
 
     @property
     def m(self) -> int:
+        """Number of plant inputs."""
         return self.plant.m
 
     @property
     def p(self) -> int:
+        """Number of references (tracked outputs)."""
         return self.C.shape[0]
 
     def ideal(self, lam: float, theta: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Ideal gains at ``(lam, theta)`` (see :func:`ideal_gains`)."""
+        """Ideal gains at ``(lam, theta)`` (see :func:`ideal_gains`).
+
+        Parameters
+        ----------
+        lam : float
+            Control effectiveness.
+        theta : sequence of float
+            Uncertain parameters, shape (q,).
+        """
         return ideal_gains(self.plant, self.K, self.K_r, lam, theta)
 
     def error_norm_bounds(self) -> dict[str, float]:
@@ -610,6 +733,11 @@ def build_design(spec: dict) -> MRACDesign:
 
     Keys: ``plant`` (table for :func:`plant_class`), ``tracked``, and the
     keyword arguments of :func:`design_mrac`.
+
+    Parameters
+    ----------
+    spec : dict
+        The design table.
     """
     spec = dict(spec)
     try:
@@ -630,7 +758,17 @@ def build_design(spec: dict) -> MRACDesign:
 
 
 def discretize(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretization ``(e^{A h}, int_0^h e^{A s} ds B)`` (exact for piecewise-constant input)."""
+    """Zero-order-hold discretization ``(e^{A h}, int_0^h e^{A s} ds B)`` (exact for piecewise-constant input).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+        State matrix [1/s].
+    B : ndarray, shape (n, p)
+        Input matrix.
+    h : float
+        Step [s].
+    """
     n, p = B.shape
     M = np.zeros((n + p, n + p))
     M[:n, :n] = A

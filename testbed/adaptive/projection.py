@@ -51,31 +51,109 @@ class BoxProjection:
         self.lo, self.hi = lo, hi
 
     def contains(self, theta: np.ndarray, tol: float = 0.0) -> bool:
+        """Whether ``theta`` is inside the box, to ``tol``.
+
+        Parameters
+        ----------
+        theta : ndarray
+            The estimate.
+        tol : float
+            Tolerance, in the estimate's unit.
+
+        Returns
+        -------
+        bool
+        """
         return bool(np.all(theta >= self.lo - tol) and np.all(theta <= self.hi + tol))
 
     def operator(self, theta: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """Continuous-time projected rate (rate components pushing out of the box at a bound set to 0)."""
+        """Continuous-time projected rate (rate components pushing out of the box at a bound set to 0).
+
+        Parameters
+        ----------
+        theta : ndarray
+            The estimate.
+        rate : ndarray
+            The adaptive law's rate, the shape of ``theta`` (per second).
+
+        Returns
+        -------
+        ndarray
+        """
         out = np.array(rate, float, copy=True)
         out[((theta >= self.hi) & (rate > 0.0)) | ((theta <= self.lo) & (rate < 0.0))] = 0.0
         return out
 
     def step(self, theta: np.ndarray, rate: np.ndarray, h: float) -> None:
-        """In place: ``theta <- clip(theta + h rate, lo, hi)``."""
+        """In place: ``theta <- clip(theta + h rate, lo, hi)``.
+
+        Parameters
+        ----------
+        theta : ndarray
+            The estimate., changed in place.
+        rate : ndarray
+            Its rate (per second).
+        h : float
+            Step [s].
+        """
         theta += h * rate
         np.clip(theta, self.lo, self.hi, out=theta)
 
 
 class NoProjection:
-    """No projection: ``theta <- theta + h rate`` (the bounds are then only a stated assumption)."""
+    """No projection: ``theta <- theta + h rate`` (the bounds are then only a stated assumption).
+
+    Parameters
+    ----------
+    lo, hi : ndarray, optional
+        The stated bounds (kept, not enforced).
+    """
 
     def __init__(self, lo: np.ndarray | None = None, hi: np.ndarray | None = None) -> None:
         self.lo, self.hi = lo, hi
 
     def contains(self, theta: np.ndarray, tol: float = 0.0) -> bool:
+        """Always True: nothing is enforced.
+
+        Parameters
+        ----------
+        theta : ndarray
+            The estimate.
+        tol : float
+            Unused.
+
+        Returns
+        -------
+        bool
+        """
         return True
 
     def operator(self, theta: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """The rate unchanged (a copy).
+
+        Parameters
+        ----------
+        theta : ndarray
+            The estimate.
+        rate : ndarray
+            The adaptive law's rate.
+
+        Returns
+        -------
+        ndarray
+        """
         return np.array(rate, float, copy=True)
 
     def step(self, theta: np.ndarray, rate: np.ndarray, h: float) -> None:
+        """In place: ``theta <- theta + h rate``.
+
+        Parameters
+        ----------
+        theta : ndarray
+            The estimate., changed in place.
+        rate : ndarray
+            Its rate (per second).
+        h : float
+            Step [s].
+        """
         theta += h * rate
