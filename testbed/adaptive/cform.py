@@ -58,7 +58,13 @@ def _tensor(name: str, T) -> str:
 # reference filter
 # ---------------------------------------------------------------------------------------------------------
 def reference_layout(f) -> dict:
-    """Offsets of a reference filter's buffer (from its base)."""
+    """Offsets of a reference filter's buffer (from its base).
+
+    Parameters
+    ----------
+    f : ReferenceFilter
+        The reference-level filter.
+    """
     p, n, m = f.p, f.n, f.m
     nin = p + 2 * n + m + p * m
     nout = 2 * p + 9 + len(f.extra_outputs)
@@ -72,6 +78,13 @@ def reference_source(f, base: int = 0) -> tuple[str, dict]:
 
     Returns the source (defines ``rf_eval(io)``, ``rf_advance(io)``, ``rf_reset(io)`` on the filter's own buffer)
     and the layout.
+
+    Parameters
+    ----------
+    f : ReferenceFilter
+        The reference-level filter.
+    base : int
+        Offset of the filter's buffer in the C form's buffer.
     """
     from testbed.adaptive.reference_barriers import AffineBarrier, PillarBarrier
 
@@ -184,7 +197,13 @@ _REF_TEXT = {
 
 
 def reference_form(f) -> CForm:
-    """The C form of a reference filter alone (its inputs include the MRAC's internal signals)."""
+    """The C form of a reference filter alone (its inputs include the MRAC's internal signals).
+
+    Parameters
+    ----------
+    f : ReferenceFilter
+        The reference-level filter.
+    """
     src, lay = reference_source(f)
     ins, outs = _reference_variables(f, 0)
     c = "".join([TB_EXPORT_PREAMBLE, src, _REF_ADAPTER])
@@ -235,6 +254,17 @@ TB_EXPORT int tbx_advance(double* io) {
 # MRAC
 # ---------------------------------------------------------------------------------------------------------
 def mrac_layout(b) -> dict:
+    """Offsets of an MRAC block's buffer: inputs, outputs, then its states (reference model, estimates).
+
+    Parameters
+    ----------
+    b : MRACBlock
+        The adaptive controller.
+
+    Returns
+    -------
+    dict
+    """
     n, m, p, k = b.n, b.m, b.p, b.k
     nin = n + p
     nout = len(b.outputs)
@@ -244,7 +274,13 @@ def mrac_layout(b) -> dict:
 
 
 def mrac_source(b) -> tuple[str, dict]:
-    """C of the MRAC block ``b`` (config and ``tb_mrac.c``): ``mr_reset``, ``mr_eval``, ``mr_advance``."""
+    """C of the MRAC block ``b`` (config and ``tb_mrac.c``): ``mr_reset``, ``mr_eval``, ``mr_advance``.
+
+    Parameters
+    ----------
+    b : MRACBlock
+        The adaptive controller.
+    """
     d, pc = b.design, b.design.plant
     n, m, p, k = b.n, b.m, b.p, b.k
     if pc.regressor not in (None, "radial_damping"):
@@ -324,7 +360,13 @@ TB_EXPORT int tbx_advance(double* io) {
 
 def mrac_form(b) -> CForm:
     """The C form of an MRAC block: reference model, adaptive laws with projection, control law; the
-    estimates and the reference-model state are FMU states, advanced in doStep."""
+    estimates and the reference-model state are FMU states, advanced in doStep.
+
+    Parameters
+    ----------
+    b : MRACBlock
+        The adaptive controller.
+    """
     src, lay = mrac_source(b)
     ins, outs = _mrac_variables(b, 0)
     return CForm(name=b.name, kind=f"direct MRAC {b.name!r} (reference model, projection-based adaptive laws)",
@@ -341,6 +383,15 @@ def adaptive_form(ctrl, filt, name: str | None = None) -> CForm:
     reference the controller tracks, ``filter.status``, ``filter.h``, ...).  One evaluation is the two blocks'
     in the order of their data flow (the filter reads the reference model, the controller the filtered
     reference); the step advances both, the filter first, with the inputs of the step's start.
+
+    Parameters
+    ----------
+    ctrl : MRACBlock
+        The adaptive controller.
+    filt : ReferenceFilter
+        The filter on its reference.
+    name : str, optional
+        Unused (the form's variables are named after the controller and the filter).
     """
     if ctrl.design is not filt.design and not np.allclose(ctrl.design.A_m, filt.design.A_m):
         raise ExportError(f"reference filter {filt.name!r} and MRAC {ctrl.name!r} use different designs")

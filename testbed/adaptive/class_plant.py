@@ -64,6 +64,18 @@ class ClassPlantBlock(PythonBlock):
         self.x = self.x0.copy()
 
     def parameters_at(self, t: float) -> tuple[float, np.ndarray]:
+        """``(lam, theta)`` of the plant at time ``t`` [s]: the values after the fault from ``t_fault`` on.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        tuple
+            ``lam`` (float) and ``theta`` (ndarray, shape (q,)).
+        """
         if self.t_fault is not None and t >= self.t_fault - TIME_TOL:
             return self.after
         return self.before

@@ -85,7 +85,19 @@ def adaptive_rates(design: MRACDesign, z_p: np.ndarray, z_m: np.ndarray, r_dev: 
 
 def lyapunov_value(design: MRACDesign, e: np.ndarray, lam: float, tx: np.ndarray, tr: np.ndarray,
                    tf: np.ndarray | None = None) -> float:
-    """``V = e'Pe + lam sum tr(theta~' Gamma^-1 theta~)`` for estimation errors ``tx, tr, tf``."""
+    """``V = e'Pe + lam sum tr(theta~' Gamma^-1 theta~)`` for estimation errors ``tx, tr, tf``.
+
+    Parameters
+    ----------
+    design : MRACDesign
+        The design (``P`` and the adaptation gains).
+    e : ndarray, shape (n,)
+        Tracking error ``x - x_m``.
+    lam : float
+        Control effectiveness.
+    tx, tr, tf : ndarray
+        Estimation errors, shapes (n, m), (p, m), (k, m).
+    """
     v = float(e @ design.P @ e)
     v += lam * float(np.sum(tx * tx / design.gamma_x[:, None]))
     v += lam * float(np.sum(tr * tr / design.gamma_r[:, None]))
@@ -183,7 +195,13 @@ class MRACBlock(PythonBlock):
         self.engine = attach_c_engine(self, self.c_form, compiled, f"MRAC {name!r}")
 
     def c_form(self, *, step_size: float | None = None):
-        """The :class:`~testbed.native.cform.CForm` of this controller (:func:`testbed.adaptive.cform.mrac_form`)."""
+        """The :class:`~testbed.native.cform.CForm` of this controller (:func:`testbed.adaptive.cform.mrac_form`).
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The export's communication step [s].
+        """
         from testbed.adaptive.cform import mrac_form
 
         return mrac_form(self)
@@ -226,7 +244,13 @@ class MRACBlock(PythonBlock):
         return np.array(self._estimate("f")).reshape(self.k, self.m)
 
     def set_estimates(self, theta_x=None, theta_r=None, theta_f=None) -> None:
-        """Overwrite estimates (tests, warm starts); shapes as the properties."""
+        """Overwrite estimates (tests, warm starts); shapes as the properties.
+
+        Parameters
+        ----------
+        theta_x, theta_r, theta_f : array_like, optional
+            New estimates, shapes (n, m), (p, m), (k, m); None keeps one.
+        """
         for key, val, shape in (("x", theta_x, (self.n, self.m)), ("r", theta_r, (self.p, self.m)),
                                 ("f", theta_f, (self.k, self.m))):
             if val is not None:

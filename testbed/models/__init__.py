@@ -40,7 +40,13 @@ MODELS: dict[str, Callable[[], PlantModel]] = {
 
 
 def get_model(name: str) -> PlantModel:
-    """Build the model ``name`` (one of :data:`MODELS`, or ``"missile_sp"`` for the actuator-less missile)."""
+    """Build the model ``name`` (one of :data:`MODELS`, or ``"missile_sp"`` for the actuator-less missile).
+
+    Parameters
+    ----------
+    name : str
+        Model name.
+    """
     if name == "missile_sp":
         return MissileModel(actuator=False)
     try:

@@ -136,7 +136,13 @@ def missile_tables(alpha_fit_max_deg: float = 16.0, data_path: str | Path | None
 
 
 def isa_density(h):
-    """ISA troposphere density in kg/m^3 at geometric altitude ``h`` in m (0-11 km)."""
+    """ISA troposphere density in kg/m^3 at geometric altitude ``h`` in m (0-11 km).
+
+    Parameters
+    ----------
+    h : float or casadi.SX
+        Geometric altitude [m].
+    """
     return 1.225 * (1.0 - 0.0065 * h / 288.15) ** 4.2559
 
 

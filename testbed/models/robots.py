@@ -82,6 +82,7 @@ class Link:
     inertia: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def inertia_matrix(self) -> np.ndarray:
+        """The link's inertia tensor [kg m^2], shape (3, 3), from its six components."""
         xx, yy, zz, xy, xz, yz = self.inertia
         return np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]], float)
 
@@ -162,6 +163,8 @@ class SerialChain:
         Joint positions and rates.
     g0 : casadi.SX
         Gravity magnitude [m/s^2].
+    rotor_inertia : sequence of float, optional
+        Reflected rotor inertia ``k_r^2 I_m`` of each joint [kg m^2], added to the diagonal of ``M`` (default 0).
 
     Attributes
     ----------
@@ -416,6 +419,11 @@ class KukaLWRModel(_RobotModel):
         Joint origins lie on the vertical axis at 0, 0.31, 0.31, 0.71, 0.71, 1.10, 1.10, 1.178 m.  A link whose
         DH segment has zero length (links 2, 4, 6: the joint pairs 2-3, 4-5, 6-7 are co-located) takes the first
         half of the next segment, which keeps its second half; link 1 takes the base segment.
+
+        Parameters
+        ----------
+        dh : sequence of DH
+            The chain's Denavit-Hartenberg rows.
         """
         # segment endpoints in base coordinates at q = 0, expressed in each link frame
         q = ca.SX.sym("q", len(dh))
@@ -461,7 +469,15 @@ class KukaLWRModel(_RobotModel):
 
 
 def robot_design_model(name: str, g0: float = 9.81) -> DesignModel:
-    """The design model of the manipulator ``name`` (``"robot3r"`` or ``"kuka_lwr"``), cached per process."""
+    """The design model of the manipulator ``name`` (``"robot3r"`` or ``"kuka_lwr"``), cached per process.
+
+    Parameters
+    ----------
+    name : str
+        ``"robot3r"`` or ``"kuka_lwr"``.
+    g0 : float
+        Gravity [m/s^2].
+    """
     key = (name, float(g0))
     if key not in _DESIGN:
         from testbed.models import get_model
@@ -476,7 +492,13 @@ def robot_design_model(name: str, g0: float = 9.81) -> DesignModel:
 
 
 def robot_plant(name: str) -> _RobotModel:
-    """The (cached) plant model object of a manipulator, for its symbols (end effector, kinetic energy)."""
+    """The (cached) plant model object of a manipulator, for its symbols (end effector, kinetic energy).
+
+    Parameters
+    ----------
+    name : str
+        ``"robot3r"`` or ``"kuka_lwr"``.
+    """
     robot_design_model(name)
     return _DESIGN[(name, 9.81)][0]
 

@@ -62,6 +62,11 @@ def uam_constants(p):
     """Derived constants ``(c [1/m], l [m], u_bar [m/s^2])`` from ``p = [g, m, Iy, L, TW, v_max]``.
 
     Works on numbers and on casadi expressions.
+
+    Parameters
+    ----------
+    p : sequence of float or casadi.SX
+        The parameters ``[g, m, Iy, L, TW, v_max]``.
     """
     g, m, Iy, L, tw, vmax = (p[i] for i in range(6))
     c = g / vmax**2 * ca.sqrt(tw**2 - 1.0)
