@@ -152,7 +152,13 @@ class PredictiveFilterBlock(BufferedBlock):
         return why() if why is not None else None
 
     def c_form(self, *, step_size: float | None = None):
-        """The engine's :class:`~testbed.native.cform.CForm` with this block's port units."""
+        """The engine's :class:`~testbed.native.cform.CForm` with this block's port units.
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The export's communication step [s].
+        """
         from testbed.native.cform import ExportError
 
         why = self.c_form_refusal()
@@ -327,7 +333,13 @@ class AdaptiveFilterBlock(Block):
 
     def c_form(self, *, step_size: float | None = None):
         """The :class:`~testbed.native.cform.CForm` of this block: the QP step (rebuilt with tunable gains) and
-        the auxiliary state, integrated in ``tbx_advance`` as in :meth:`do_step` (``aux += rate h``)."""
+        the auxiliary state, integrated in ``tbx_advance`` as in :meth:`do_step` (``aux += rate h``).
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The export's communication step [s].
+        """
         from testbed.filters.cform import output_description, prepare_function, qp_parameters
         from testbed.filters.tunable import tunable_filter
         from testbed.native.cform import TB_EXPORT_PREAMBLE, CForm, CVariable, c_double

@@ -119,7 +119,17 @@ def _describe_output(e, o: str) -> str:
 
 
 def output_units(e, state_units, input_units, h_unit: str) -> list[str]:
-    """Units of :attr:`PredictiveEngine.output_names` (the block's ports)."""
+    """Units of :attr:`PredictiveEngine.output_names` (the block's ports).
+
+    Parameters
+    ----------
+    e : PredictiveEngine
+        The filter.
+    state_units, input_units : sequence of str
+        Units of the states and inputs.
+    h_unit : str
+        Unit of the barrier.
+    """
     units = dict(zip(e.input_names, input_units))
     units.update({f"{s}_nom": u for s, u in zip(e.input_names, input_units)})
     units.update({f"{s}_ref": u for s, u in zip(e.input_names, input_units)})
@@ -287,7 +297,17 @@ class PredictiveEngine:
 
     def c_form(self, *, state_units=None, input_units=None, h_unit: str = "", step_size: float | None = None):
         """The :class:`~testbed.native.cform.CForm` of this filter (inputs ``x..., <u>_nom...``; outputs
-        :attr:`output_names` without the nominal echo); units as the block's ports."""
+        :attr:`output_names` without the nominal echo); units as the block's ports.
+
+        Parameters
+        ----------
+        state_units, input_units : sequence of str, optional
+            Units of the ports (default none).
+        h_unit : str
+            Unit of the barrier.
+        step_size : float, optional
+            The export's communication step [s].
+        """
         from testbed.native.cform import CForm, CVariable
 
         n, m = self.n, self.m
@@ -331,7 +351,15 @@ class PredictiveEngine:
         return buf
 
     def set_parameters(self, values: dict | None = None, **kw: float) -> None:
-        """Change the rollout's parameters (a terrain table) by name; buffers made after this see them."""
+        """Change the rollout's parameters (a terrain table) by name; buffers made after this see them.
+
+        Parameters
+        ----------
+        values : dict, optional
+            New values by parameter name.
+        **kw : float
+            More values by name.
+        """
         new = dict(values or {}, **kw)
         unknown = sorted(set(new) - set(self.param_names))
         if unknown:
@@ -345,6 +373,11 @@ class PredictiveEngine:
     # -- Python ----------------------------------------------------------------------------------------
     def evaluate(self, x) -> dict:
         """Prediction and reduction at ``x`` on the Python path (no QP): barrier value, row and path.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
 
         Returns
         -------
@@ -387,7 +420,13 @@ class PredictiveEngine:
         return out
 
     def python_step(self, inputs: Sequence[float]) -> list[float]:
-        """One step on the Python path; inputs ``x..., <u>_nom...``, outputs :attr:`output_names`."""
+        """One step on the Python path; inputs ``x..., <u>_nom...``, outputs :attr:`output_names`.
+
+        Parameters
+        ----------
+        inputs : sequence of float
+            ``x`` (n, in the design model's units), then ``<u>_nom`` (m).
+        """
         t0 = time.perf_counter()
         vals = np.asarray(inputs, float)
         x, un = vals[: self.n], vals[self.n: self.n + self.m]
@@ -416,6 +455,11 @@ class PredictiveEngine:
 
         On the C engine the closure writes into ``buffer`` (default: a new
         one) and returns a slice of it; on the Python path it returns a list.
+
+        Parameters
+        ----------
+        buffer : ctypes array, optional
+            The C engine's buffer (default a new one).
         """
         counts = self.counts
         keys = [s.name.lower() for s in FilterStatus]
@@ -440,7 +484,15 @@ class PredictiveEngine:
         return step_c
 
     def step(self, inputs: Sequence[float], engine: str | None = None) -> list[float]:
-        """One step (convenience; counts the status).  ``engine`` forces ``"c"`` or ``"python"``."""
+        """One step (convenience; counts the status).  ``engine`` forces ``"c"`` or ``"python"``.
+
+        Parameters
+        ----------
+        inputs : sequence of float
+            ``x`` (n, in the design model's units), then ``<u>_nom`` (m).
+        engine : {"c", "python"}, optional
+            Force an engine (default the active one).
+        """
         if engine == "python" or (engine is None and self._lib is None):
             out = self.python_step(inputs)
             self.counts[FilterStatus(int(out[self.idx["status"]])).name.lower()] += 1
@@ -452,5 +504,6 @@ class PredictiveEngine:
         return list(self._default_step(inputs))
 
     def describe(self) -> str:
+        """Mode, sizes, horizon and engine in one line."""
         return (f"{self.mode} predictive filter {self.name!r}: {self.n} states, {self.m} inputs, horizon "
                 f"{self.rollout.n_steps} x {self.rollout.dt:g} s, engine {self.engine}")

@@ -41,7 +41,15 @@ __all__ = ["NMPCFilter", "samples_needed"]
 
 
 def samples_needed(horizon: float, sample_time: float) -> int:
-    """Nodes an NMPC needs to cover ``horizon`` [s] at ``sample_time`` [s]: ``ceil(T / dt)``."""
+    """Nodes an NMPC needs to cover ``horizon`` [s] at ``sample_time`` [s]: ``ceil(T / dt)``.
+
+    Parameters
+    ----------
+    horizon : float
+        Prediction horizon [s].
+    sample_time : float
+        Node spacing [s].
+    """
     if not (horizon > 0 and sample_time > 0):
         raise ConfigurationError(f"samples_needed: horizon and sample time must be positive, got {horizon}, "
                                  f"{sample_time}")
@@ -157,6 +165,13 @@ class NMPCFilter:
 
         Returns ``(u, status, info)``, ``info`` with ``iterations``, ``cost``,
         ``h_min_plan`` (the least ``h`` over the plan's nodes), ``success``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
+        u_nom : array_like, shape (m,)
+            Nominal command.
         """
         x = np.asarray(x, float).reshape(self.n)
         un = np.asarray(u_nom, float).reshape(self.m)
@@ -189,7 +204,13 @@ class NMPCFilter:
         return np.clip(un, self.u_min, self.u_max), int(FilterStatus.SOLVER_FAILURE), info
 
     def step(self, inputs: Sequence[float]) -> list[float]:
-        """One step: inputs ``x..., <u>_nom...``, outputs :attr:`output_names`."""
+        """One step: inputs ``x..., <u>_nom...``, outputs :attr:`output_names`.
+
+        Parameters
+        ----------
+        inputs : sequence of float
+            ``x`` (n), then ``<u>_nom`` (m).
+        """
         t0 = time.perf_counter()
         x = np.asarray(inputs[: self.n], float)
         un = np.asarray(inputs[self.n: self.n + self.m], float)
@@ -199,5 +220,6 @@ class NMPCFilter:
                                       info["cost"], info["h_min_plan"]])
 
     def describe(self) -> str:
+        """Sizes, horizon and solver in one line."""
         return (f"NMPC safety filter {self.name!r}: {self.n} states, {self.m} inputs, horizon {self.N} x "
                 f"{self.dt:g} s, IPOPT")

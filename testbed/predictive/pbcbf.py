@@ -163,6 +163,11 @@ class PBCBF(PredictiveEngine):
     def gradient(self, x) -> tuple[float, np.ndarray]:
         """``(h_P(x), dh/dx + dh_x)`` with the full sensitivity Jacobian (eq. 8; identity seed, slow).
 
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
+
         Returns
         -------
         h_P : float
@@ -178,5 +183,11 @@ class PBCBF(PredictiveEngine):
         return r.h_min, r.grad
 
     def value(self, x) -> float:
-        """``h_P(x)`` (Python path)."""
+        """``h_P(x)`` (Python path).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
+        """
         return self.evaluate(x)["value"]

@@ -136,11 +136,25 @@ class PCBF(PredictiveEngine):
                          name=name)
 
     def value(self, x) -> float:
-        """``H_1(x)`` (Python path)."""
+        """``H_1(x)`` (Python path).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
+        """
         return self.evaluate(x)["value"]
 
     def gradient_fd(self, x, eps: float = 1e-6) -> np.ndarray:
-        """Central finite-difference gradient of ``H_1`` (shape (n,), for checks)."""
+        """Central finite-difference gradient of ``H_1`` (shape (n,), for checks).
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            Design-model state.
+        eps : float
+            Relative step of the differences.
+        """
         x = np.asarray(x, float)
         out = np.zeros(x.size)
         for i in range(x.size):

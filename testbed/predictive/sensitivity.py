@@ -64,7 +64,17 @@ __all__ = [
 
 
 def rk4_map(x: ca.SX, F: ca.SX, dt: float) -> ca.SX:
-    """Symbolic RK4 step ``Psi(x)`` of ``x' = F(x)`` with step ``dt`` (SX, shape (n, 1))."""
+    """Symbolic RK4 step ``Psi(x)`` of ``x' = F(x)`` with step ``dt`` (SX, shape (n, 1)).
+
+    Parameters
+    ----------
+    x : casadi.SX, shape (n, 1)
+        The state symbols.
+    F : casadi.SX, shape (n, 1)
+        The right-hand side in ``x``.
+    dt : float
+        Step [s].
+    """
     fun = ca.Function("rhs", [x], [F])
     k1 = fun(x)
     k2 = fun(x + 0.5 * dt * k1)
@@ -74,7 +84,13 @@ def rk4_map(x: ca.SX, F: ca.SX, dt: float) -> ca.SX:
 
 
 def hermite_weights(theta: float) -> tuple[float, float, float, float]:
-    """Cubic Hermite basis ``(h00, h10, h01, h11)`` at ``theta`` in [0, 1]."""
+    """Cubic Hermite basis ``(h00, h10, h01, h11)`` at ``theta`` in [0, 1].
+
+    Parameters
+    ----------
+    theta : float
+        Position in the step, in [0, 1].
+    """
     t2, t3 = theta * theta, theta * theta * theta
     return 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + theta, -2 * t3 + 3 * t2, t3 - t2
 
@@ -266,7 +282,15 @@ class Rollout:
 
     def run(self, x0, p=None) -> RolloutResult:
         """Predict from ``x0`` (shape (n,)) over the whole horizon (Python reference path); ``p``: the
-        parameters (default :attr:`param_values`)."""
+        parameters (default :attr:`param_values`).
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            Initial state.
+        p : array_like, optional
+            The rollout's parameters.
+        """
         x0 = np.asarray(x0, float).reshape(self.n)
         p = self.param_values if p is None else np.asarray(p, float).reshape(self.p.numel())
         x0v, S0, v0, g0, Xs, Ss, Vs, Gs = (np.array(v, float) for v in self._trajectory_function()(x0, p))
@@ -473,6 +497,19 @@ def box_row_qp(u_nom, a, b: float, lo, hi, w) -> tuple[int, np.ndarray]:
     problem with one coupling row), and ``a . u(lam)`` is piecewise linear and
     nondecreasing in ``lam``, so ``lam`` is found by walking the sorted
     breakpoints.
+
+    Parameters
+    ----------
+    u_nom : array_like, shape (m,)
+        Nominal command.
+    a : array_like, shape (m,)
+        The row.
+    b : float
+        Its right-hand side.
+    lo, hi : array_like, shape (m,)
+        Input bounds.
+    w : array_like, shape (m,)
+        Diagonal weights, positive.
 
     Returns
     -------
