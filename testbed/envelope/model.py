@@ -123,7 +123,13 @@ ROLL_PARAMS = {
 def pitch_states(aero: AeroModel) -> dict:
     """The states of :func:`pitch_model` for ``aero``: :data:`PITCH_STATES`, plus, with the aircraft's own
     flight-control laws engaged, the elevator surface position ``de`` (``fcs/elevator-pos-rad``): the FCS's
-    inner loop is faster than its actuator, so the actuator is part of the design model."""
+    inner loop is faster than its actuator, so the actuator is part of the design model.
+
+    Parameters
+    ----------
+    aero : AeroModel
+        The aircraft's aerodynamics measured through JSBSim.
+    """
     if not aero.fcs:
         return dict(PITCH_STATES)
     return {**PITCH_STATES, "de": (aero.fcs.get("surface", "fcs/elevator-pos-rad"), "rad")}
@@ -132,7 +138,13 @@ def pitch_states(aero: AeroModel) -> dict:
 def pitch_params(aero: AeroModel) -> dict:
     """The measured parameters of :func:`pitch_model` for ``aero``: :data:`PITCH_PARAMS`, plus, with the
     aircraft's own flight-control laws engaged (``aero.fcs``), ``fcs_cmd`` (the FCS's surface command,
-    e.g. ``fcs/pitch-scheduler``) and ``stick`` (the stick command as applied, ``fcs/elevator-cmd-norm``)."""
+    e.g. ``fcs/pitch-scheduler``) and ``stick`` (the stick command as applied, ``fcs/elevator-cmd-norm``).
+
+    Parameters
+    ----------
+    aero : AeroModel
+        The aircraft's aerodynamics measured through JSBSim.
+    """
     if not aero.fcs:
         return dict(PITCH_PARAMS)
     out = {**PITCH_PARAMS, "fcs_cmd": (aero.fcs["command"], "", 0.0), "stick": (aero.fcs["stick"], "", 0.0)}
@@ -148,6 +160,11 @@ def isa(h):
 
     Troposphere (lapse 0.00356616 R/ft) up to 36 089 ft, isothermal above; ``h`` is clamped to
     [-2000, 65000] ft.
+
+    Parameters
+    ----------
+    h : float or casadi.SX
+        Geometric height [ft].
     """
     hc = ca.fmin(ca.fmax(h, -2000.0), 65000.0)
     trop = hc < 36089.24
@@ -159,7 +176,15 @@ def isa(h):
 
 
 def calibrated_airspeed_kt(V, h):
-    """Calibrated airspeed [kt] from true airspeed ``V`` [ft/s] and height ``h`` [ft] (ISA, subsonic pitot formula)."""
+    """Calibrated airspeed [kt] from true airspeed ``V`` [ft/s] and height ``h`` [ft] (ISA, subsonic pitot formula).
+
+    Parameters
+    ----------
+    V : float or casadi.SX
+        True airspeed [ft/s].
+    h : float or casadi.SX
+        Height [ft].
+    """
     _, p, a = isa(h)
     M2 = (V / a) ** 2
     qc = p * ((1.0 + 0.2 * M2) ** 3.5 - 1.0)
@@ -199,7 +224,15 @@ def _hat_slope(nodes: np.ndarray, x) -> list:
 
 
 def simplify_map(cmd: np.ndarray, pos: np.ndarray, tol: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    """Drop the interior nodes of a piecewise-linear map that lie on a straight segment (within ``tol``)."""
+    """Drop the interior nodes of a piecewise-linear map that lie on a straight segment (within ``tol``).
+
+    Parameters
+    ----------
+    cmd, pos : ndarray, shape (k,)
+        The map's nodes: command and surface position.
+    tol : float
+        Relative tolerance on the slopes.
+    """
     keep = [0]
     for i in range(1, len(cmd) - 1):
         a = keep[-1]
@@ -342,6 +375,15 @@ class _Coefficients:
 
 def pitch_model(aero: AeroModel, *, u_range: tuple[float, float] = (-1.0, 1.0), name: str | None = None):
     """The longitudinal design model (see the module docstring).
+
+    Parameters
+    ----------
+    aero : AeroModel
+        The aircraft's aerodynamics measured through JSBSim.
+    u_range : tuple of float
+        Range of the normalized command.
+    name : str, optional
+        The design model's name.
 
     Returns
     -------
@@ -551,7 +593,17 @@ def _fcs_law(fcs: dict, P: dict, alpha, q) -> dict:
 
 
 def roll_model(aero: AeroModel, *, u_range: tuple[float, float] = (-1.0, 1.0), name: str | None = None):
-    """The roll-axis design model (see the module docstring); returns ``(DesignModel, exprs)``."""
+    """The roll-axis design model (see the module docstring); returns ``(DesignModel, exprs)``.
+
+    Parameters
+    ----------
+    aero : AeroModel
+        The aircraft's aerodynamics measured through JSBSim.
+    u_range : tuple of float
+        Range of the normalized command.
+    name : str, optional
+        The design model's name.
+    """
     phi, p = ca.SX.sym("phi"), ca.SX.sym("p")
     pn = list(ROLL_PARAMS)
     P = {n: ca.SX.sym(n) for n in pn}

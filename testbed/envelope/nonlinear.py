@@ -111,6 +111,17 @@ def recovery_altitude(model, ex: dict, n_rec: float, kind: str) -> ca.SX:
     A barrier on the altitude itself has relative degree 4 and a linear HOCBF on it starts a recovery from a
     steep dive far too late (measured: F-16 pushes from 15 000 ft into the ground); this one sees the dive's
     energy coming.  The switch at level flight is smoothed over 0.05 rad.
+
+    Parameters
+    ----------
+    model : DesignModel
+        The longitudinal design model (states ``V`` [ft/s], ``h`` [ft]).
+    ex : dict
+        Named expressions of the design model (:func:`testbed.envelope.model.pitch_model`): ``gamma``, ``V``, ``kcas``.
+    n_rec : float
+        Load factor of the recovery [g].
+    kind : {"floor", "ceiling"}
+        Which limit.
     """
     V, h, gamma = model["V"], model["h"], ex["gamma"]
     g = 32.174
@@ -139,6 +150,13 @@ def level_airspeed(ex: dict, n_rec: float) -> ca.SX:
     speed itself, neither happens.  Drag makes the pull-out branch conservative; the altitude a zoom gains
     is counted through the density (an exponential atmosphere); thrust is not.  One quantity for both
     limits: one Lie chain in the generated step instead of two (about 0.7 us of the 2 us budget).
+
+    Parameters
+    ----------
+    ex : dict
+        Named expressions of the design model (:func:`testbed.envelope.model.pitch_model`): ``gamma``, ``V``, ``kcas``.
+    n_rec : float
+        Load factor of a pull-out [g].
     """
     gamma = ex["gamma"]
     up = 0.5 * (1.0 + ca.tanh(gamma / 0.05))
@@ -161,6 +179,11 @@ def pitch_bandwidth(ed: EnvelopeDesign) -> float:
     The short-period frequency for a stable airframe (``-M_alpha - M_q Z_alpha > 0``); for a relaxed-stability
     one (the F-16, ``M_alpha > 0``) the same magnitude, the rate at which the pitch responds at all.  Measured:
     F-16 2.06, C172P 4.87, 737 1.55 rad/s.
+
+    Parameters
+    ----------
+    ed : EnvelopeDesign
+        The aircraft's design (aerodynamics and trims).
     """
     a = ed.aero
     ok = [t for t in ed.trims if t.get("trimmed")]
@@ -196,6 +219,13 @@ class InputTravel(Barrier):
 
     The range depends on the measured trim (the FCS adds the trim command to the pilot's before the
     surface saturates), so it is a row of the QP rather than a fixed input bound.  Relative degree 0.
+
+    Parameters
+    ----------
+    lo, hi : casadi.SX, callable or float
+        The ends of the range, expressions of the model.
+    name : str
+        Row name.
     """
 
     kind = "input_travel"
@@ -226,6 +256,17 @@ class CoupledLimit(Barrier):
     that the load factor it causes, ``nz0 + nz_a u`` with everything else measured, stays within the limit,
     or (when ``nz0`` is already beyond it) no further beyond than ``nz0``: ``u = 0`` is always allowed.
     Hard (tier 0): structure first.
+
+    Parameters
+    ----------
+    y0, ya : casadi.SX, callable or float
+        The limited quantity at ``u = 0`` and its sensitivity to ``u``.
+    bound : float
+        The limit ``c``, in the quantity's unit.
+    side : {"upper", "lower"}
+        ``<=`` or ``>=``.
+    name : str
+        Row name.
     """
 
     kind = "coupled_limit"
@@ -250,7 +291,19 @@ class CoupledLimit(Barrier):
 
 
 def resolve_limits(name: str, aircraft: str, limits, data) -> dict[str, float]:
-    """Limit name -> value (deg, g, kt, ft) from a list of ``aircraft.toml`` names or a mapping."""
+    """Limit name -> value (deg, g, kt, ft) from a list of ``aircraft.toml`` names or a mapping.
+
+    Parameters
+    ----------
+    name : str
+        The block, for messages.
+    aircraft : str
+        The aircraft, for messages.
+    limits : sequence of str or mapping
+        Limit names of ``aircraft.toml``, or name to value.
+    data : AircraftData or None
+        The aircraft's data.
+    """
     table = dict(getattr(data, "limits", {}) or {}) if data is not None else {}
     if isinstance(limits, Mapping):
         values = {k: float(v) for k, v in limits.items()}
@@ -473,6 +526,19 @@ def measured_margins(model, barrier: LimitCBF, samples: dict, *, quantile: float
     has, over the samples where the limit is near (``psi_0`` within a fifth of its range over the samples,
     or, when fewer than 50 are, the fifth of the samples closest to the limit), the ``quantile`` that is the
     margin.
+
+    Parameters
+    ----------
+    model : DesignModel
+        The design model.
+    barrier : LimitCBF
+        The limit.
+    samples : dict
+        The validation samples (``cols``: arrays by column).
+    quantile : float
+        Quantile of the harmful error taken, in (0, 1].
+    scale : float
+        Factor on the margins.
     """
     cols = samples["cols"]
     n = cols["t"].size

@@ -71,6 +71,17 @@ def pitch_design_model(design: PitchDesign, *, neglect_direct_lift: bool = True,
     ``r = qbar / qbar0`` and ``s = sqrt(r)`` (the speed ratio at constant
     density), ``Z_alpha`` and ``M_q`` scale with ``s``, ``M_alpha`` and
     ``M_delta`` with ``r``.  Without it the model is frozen at the trim point.
+
+    Parameters
+    ----------
+    design : PitchDesign
+        The aircraft's pitch design (trim and JSBSim linearization).
+    neglect_direct_lift : bool
+        Drop the elevator's direct lift (relative degree 2 for alpha).
+    schedule : bool
+        Scale the derivatives with the measured dynamic pressure.
+    u_range : tuple of float
+        Range of the normalized command.
     """
     alpha, q, qbar = ca.SX.sym("alpha"), ca.SX.sym("q"), ca.SX.sym("qbar")
     x = ca.vertcat(alpha, q)
@@ -104,6 +115,15 @@ def longitudinal_design_model(design: PitchDesign, *, neglect_direct_lift: bool 
     barrier on nz then sees in its Lie derivative that nz at a given alpha
     grows as the aircraft accelerates (a push-over or a dive), which the
     frozen-``qbar`` model cannot.
+
+    Parameters
+    ----------
+    design : PitchDesign
+        The aircraft's pitch design (trim and JSBSim linearization).
+    neglect_direct_lift : bool
+        Drop the elevator's direct lift (relative degree 2 for alpha).
+    u_range : tuple of float
+        Range of the normalized command.
     """
     if design.A_long is None:
         raise ConfigurationError(f"design {design.aircraft}/{design.name} has no longitudinal model; run "
@@ -138,6 +158,10 @@ def envelope_barriers(design: PitchDesign, model: DesignModel, limits: dict[str,
 
     Parameters
     ----------
+    design : PitchDesign
+        The aircraft's pitch design (for the load-factor row).
+    model : DesignModel
+        The design model the barriers are written on.
     limits : dict
         Any of ``alpha_max``, ``alpha_min`` (deg), ``nz_max``, ``nz_min`` (g).
     gamma_alpha : (gamma_1, gamma_2)
@@ -210,6 +234,12 @@ class LinearEnvelopeProtection(SafetyFilterBlock):
     bypass : bool
         Pass the nominal command through unchanged while still computing and
         logging every barrier (the unprotected reference run).
+    aircraft_path : str, optional
+        A folder holding ``aircraft/`` (default the project's).
+    compiled : bool or "auto"
+        Run the filter step compiled to C.
+    step_size : float, optional
+        The block's own step [s].
     """
 
     def __init__(self, name: str, aircraft: str, design: str, limits: Sequence[str] | dict = ("alpha_max", "nz_max"),
