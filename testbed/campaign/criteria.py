@@ -158,6 +158,7 @@ CriterionConfig = Annotated[Union[tuple(CRITERION_MODELS.values())], Field(discr
 
 
 def registered_criteria() -> dict[str, type[BaseModel]]:
+    """Every criterion kind of a campaign file and its validated model (``kind = "max"`` ...)."""
     return dict(CRITERION_MODELS)
 
 

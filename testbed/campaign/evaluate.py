@@ -168,7 +168,17 @@ def evaluate_run(model, result, params: dict, blocks: dict | None = None, *, jud
 
 
 def verdict(model, params: dict, ev: dict) -> tuple[str, str]:
-    """The status of a completed run (see the module docstring) and the reason, from :func:`evaluate_run`."""
+    """The status of a completed run (see the module docstring) and the reason, from :func:`evaluate_run`.
+
+    Parameters
+    ----------
+    model : CampaignFile
+        The run's validated config.
+    params : dict
+        The run's swept values.
+    ev : dict
+        Output of :func:`evaluate_run`.
+    """
     if ev["problems"]:
         return "error", "; ".join(ev["problems"])
     crit = [c for c in ev["criteria"] if c.get("applied")]

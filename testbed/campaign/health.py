@@ -101,7 +101,17 @@ def assess_filter(stats: dict, health: HealthSection, checks=("feasibility", "pa
 
 
 def health_margin(stats: dict, health: HealthSection, checks=("feasibility", "parked")) -> tuple[float, float]:
-    """``(value, margin)`` of a filter_health criterion: the infeasible fraction and the room to the thresholds."""
+    """``(value, margin)`` of a filter_health criterion: the infeasible fraction and the room to the thresholds.
+
+    Parameters
+    ----------
+    stats : dict
+        The filter's statistics of the run (``n_steps``, ``infeasible_fraction``, ``parked_steps``).
+    health : HealthSection
+        The campaign's thresholds.
+    checks : sequence of str
+        ``feasibility`` and/or ``parked``.
+    """
     n = int(stats.get("n_steps") or 0)
     frac = float(stats.get("infeasible_fraction") or 0.0)
     margins = []
@@ -140,5 +150,16 @@ def divergence(result, ranges: dict[str, tuple[float, float]]) -> list[dict]:
 
 
 def describe_divergence(d: dict) -> str:
+    """A divergence in words: the signal, its value and time, and the plausible range it left.
+
+    Parameters
+    ----------
+    d : dict
+        ``signal``, ``value``, ``time`` [s], ``lo`` and ``hi``.
+
+    Returns
+    -------
+    str
+    """
     return (f"{d['signal']} = {d['value']:.6g} at t = {d['time']:g} s, outside its plausible range "
             f"[{d['lo']:g}, {d['hi']:g}]")

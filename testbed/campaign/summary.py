@@ -48,10 +48,33 @@ CRITERION_COLUMNS = ("passed", "value", "margin", "violation", "time_beyond")
 
 
 def filter_blocks(model) -> list[str]:
+    """The blocks of a campaign file that are safety filters (they report filter statistics).
+
+    Parameters
+    ----------
+    model : CampaignFile
+        The validated campaign file.
+
+    Returns
+    -------
+    list of str
+        Block names.
+    """
     return [n for n, b in model.blocks.items() if b.filter_signals(n) is not None]
 
 
 def summary_columns(campaign) -> list[str]:
+    """The columns of summary.csv: run, status, swept values, criteria, metrics, filter statistics, messages.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The loaded campaign.
+
+    Returns
+    -------
+    list of str
+    """
     cols = ["run_id", "index", "status"] + campaign.swept
     for c in campaign.model.criteria:
         cols += [f"{c.name}.{k}" for k in CRITERION_COLUMNS]
@@ -64,6 +87,17 @@ def summary_columns(campaign) -> list[str]:
 
 
 def timing_columns(campaign) -> list[str]:
+    """The columns of timings.csv: the run's wall-clock parts and each filter's solve times.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The loaded campaign.
+
+    Returns
+    -------
+    list of str
+    """
     cols = ["run_id", "index", *RUN_TIMINGS]
     for f in filter_blocks(campaign.model):
         cols += [f"{f}.{s}" for s in FILTER_TIMINGS]
@@ -81,14 +115,30 @@ def _fmt(v) -> str:
 
 
 def twin_of(rec: dict, baseline: dict) -> tuple:
-    """The key of a run's unfiltered twin: its swept parameters with the baseline values put in."""
+    """The key of a run's unfiltered twin: its swept parameters with the baseline values put in.
+
+    Parameters
+    ----------
+    rec : dict
+        A run's record (``run.json``).
+    baseline : dict
+        The swept values of the unfiltered twins (``[health] baseline``).
+    """
     p = dict(rec.get("params", {}))
     p.update(baseline)
     return tuple(sorted((k, repr(v)) for k, v in p.items()))
 
 
 def twin_index(records: list[dict], baseline: dict) -> dict[tuple, dict]:
-    """Records that are baseline runs, by the key :func:`twin_of` gives their twins."""
+    """Records that are baseline runs, by the key :func:`twin_of` gives their twins.
+
+    Parameters
+    ----------
+    records : list of dict
+        The runs' records.
+    baseline : dict
+        The swept values of the unfiltered twins (``[health] baseline``).
+    """
     if not baseline:
         return {}
     out = {}
@@ -100,6 +150,21 @@ def twin_index(records: list[dict], baseline: dict) -> dict[tuple, dict]:
 
 
 def row_values(rec: dict, columns: list[str], twin: dict | None = None) -> list[str]:
+    """One summary.csv row of a run, as text, in ``columns`` order (empty where the run has no value).
+
+    Parameters
+    ----------
+    rec : dict
+        The run's record (``run.json``).
+    columns : list of str
+        The columns (:func:`summary_columns`).
+    twin : dict, optional
+        The record of the run's unfiltered twin: its metrics fill the ``.baseline`` and ``.ratio`` columns.
+
+    Returns
+    -------
+    list of str
+    """
     flat = {"run_id": rec["run_id"], "index": rec["index"], "status": rec["status"], "message": rec.get("message", ""),
             "diverged": (rec.get("diverged") or [{}])[0].get("signal"), "nonfinite": rec.get("nonfinite")}
     flat.update(rec.get("params", {}))
@@ -122,13 +187,38 @@ def row_values(rec: dict, columns: list[str], twin: dict | None = None) -> list[
 
 
 def summary_row(rec: dict, columns: list[str]) -> str:
+    """:func:`row_values` as one CSV line (no line end).
+
+    Parameters
+    ----------
+    rec : dict
+        The run's record.
+    columns : list of str
+        The columns.
+
+    Returns
+    -------
+    str
+    """
     buf = io.StringIO()
     csv.writer(buf, lineterminator="").writerow(row_values(rec, columns))
     return buf.getvalue()
 
 
 def write_timings(path: Path, records: list[dict], columns: list[str], worker_wall: dict[str, float]) -> None:
-    """timings.csv: the wall-clock figures of every run (``worker_wall`` by run id: the parent's view)."""
+    """timings.csv: the wall-clock figures of every run (``worker_wall`` by run id: the parent's view).
+
+    Parameters
+    ----------
+    path : Path
+        timings.csv.
+    records : list of dict
+        The runs' records.
+    columns : list of str
+        The columns (:func:`timing_columns`).
+    worker_wall : dict of str to float
+        Wall-clock time of each run seen by the parent [s], by run id.
+    """
     tmp = Path(str(path) + ".tmp")
     with tmp.open("w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
@@ -144,7 +234,19 @@ def write_timings(path: Path, records: list[dict], columns: list[str], worker_wa
 
 
 def write_summary(path: Path, records: list[dict], columns: list[str], baseline: dict | None = None) -> None:
-    """Rewrite summary.csv from run records, sorted by run index (atomic); twins are matched here."""
+    """Rewrite summary.csv from run records, sorted by run index (atomic); twins are matched here.
+
+    Parameters
+    ----------
+    path : Path
+        summary.csv.
+    records : list of dict
+        The runs' records.
+    columns : list of str
+        The columns (:func:`summary_columns`).
+    baseline : dict, optional
+        The swept values of the unfiltered twins.
+    """
     twins = twin_index(records, baseline or {})
     tmp = Path(str(path) + ".tmp")
     with tmp.open("w", newline="") as fh:
