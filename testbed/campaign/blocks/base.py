@@ -33,6 +33,8 @@ class BuildContext:
         seed, and the same for every grid/zip point of that draw.
     fmu_dir : Path or None
         Folder of the project's built-in FMUs (``builtin:NAME`` paths).
+    extras : dict
+        What the runner passes besides (``builtin_fmus``: the built FMU of each ``builtin:NAME``).
     """
 
     base_dir: Path
@@ -41,11 +43,32 @@ class BuildContext:
     extras: dict = field(default_factory=dict)
 
     def block_seed(self, block: str) -> int:
-        """A seed for one block of this run: stable, and different per block."""
+        """A seed for one block of this run: stable, and different per block.
+
+        Parameters
+        ----------
+        block : str
+            Block name.
+
+        Returns
+        -------
+        int
+        """
         digest = hashlib.sha256(f"{self.seed}:{block}".encode()).digest()
         return int.from_bytes(digest[:8], "little")
 
     def resolve(self, path: str) -> Path:
+        """A path of the campaign file as an absolute path (relative to :attr:`base_dir`; ``~`` expanded).
+
+        Parameters
+        ----------
+        path : str
+            The path as written.
+
+        Returns
+        -------
+        Path
+        """
         p = Path(path).expanduser()
         return p if p.is_absolute() else (self.base_dir / p)
 
@@ -85,6 +108,18 @@ class BlockConfigBase(StrictConfig):
 
 
 def register(cls: type[BlockConfigBase]) -> type[BlockConfigBase]:
+    """Register a block-kind model under its ``kind`` (a class decorator); a kind registered twice is an error.
+
+    Parameters
+    ----------
+    cls : type
+        A :class:`BlockConfigBase` subclass whose ``kind`` field has a default.
+
+    Returns
+    -------
+    type
+        ``cls``.
+    """
     kind = cls.model_fields["kind"].default
     if kind in _REGISTRY:
         raise ValueError(f"block kind {kind!r} registered twice")
@@ -93,11 +128,18 @@ def register(cls: type[BlockConfigBase]) -> type[BlockConfigBase]:
 
 
 def registered_kinds() -> dict[str, type[BlockConfigBase]]:
+    """Every block kind of a campaign file and its model."""
     return dict(_REGISTRY)
 
 
 def numpydoc_params(obj) -> dict[str, str]:
-    """Parameter descriptions from the ``Parameters`` section of a numpydoc docstring."""
+    """Parameter descriptions from the ``Parameters`` section of a numpydoc docstring.
+
+    Parameters
+    ----------
+    obj : object
+        A class or function.
+    """
     import inspect
     import re
 
@@ -149,6 +191,27 @@ def config_from_init(kind: str, cls, *, exclude: tuple[str, ...] = (), summary: 
     documents exactly what the class takes.  ``factory(name, cfg_dict, ctx)``
     may adapt arguments (resolve paths, derive seeds); by default the class is
     called as ``cls(name, **fields)``.
+
+    Parameters
+    ----------
+    kind : str
+        The kind's name in a campaign file.
+    cls : type
+        The Block class.
+    exclude : tuple of str
+        Constructor parameters that are not fields.
+    summary : str, optional
+        Description of the ``kind`` field (default none; the model's docstring is the class docstring's first
+        paragraph).
+    factory : callable, optional
+        ``factory(name, cfg_dict, ctx) -> Block``.
+    extra_fields : dict, optional
+        More fields, ``name -> (type, pydantic Field)``.
+
+    Returns
+    -------
+    type
+        The registered model.
     """
     import inspect
     import typing

@@ -153,14 +153,30 @@ _MODEL_CACHE: dict[str, object] = {}
 
 
 def register_design_model(name: str, factory: Callable) -> None:
-    """Make ``factory(**options) -> DesignModel`` available as ``model = "<name>"`` of a ``cbf_filter``."""
+    """Make ``factory(**options) -> DesignModel`` available as ``model = "<name>"`` of a ``cbf_filter``.
+
+    Parameters
+    ----------
+    name : str
+        The name a campaign uses.
+    factory : callable
+        ``factory(**model_options) -> DesignModel``.
+    """
     if name in DESIGN_MODELS:
         raise ValueError(f"design model {name!r} registered twice")
     DESIGN_MODELS[name] = factory
 
 
 def design_model(name: str, options: dict):
-    """Build (and cache per process) the design model ``name`` with ``options``."""
+    """Build (and cache per process) the design model ``name`` with ``options``.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`DESIGN_MODELS`.
+    options : dict
+        The block's ``model_options``.
+    """
     if name not in DESIGN_MODELS:
         raise ConfigurationError(f"unknown design model {name!r}; known: {sorted([*DESIGN_MODELS, 'fmu'])}")
     key = json.dumps([name, options], sort_keys=True, default=str)
@@ -237,7 +253,23 @@ def filter_fmu_block(name: str, fmu: bool | str, make_filter: Callable, ctx: Bui
                      step_size: float | None, bypass: bool = False):
     """The FMU block that stands in for a filter block: ``fmu = true`` exports ``make_filter()`` (anything with a
     C form, :mod:`testbed.native.cform`: a filter or the Python block itself; cached), a path names an FMU
-    written by ``testbed export-filter``."""
+    written by ``testbed export-filter``.
+
+    Parameters
+    ----------
+    name : str
+        Block name.
+    fmu : bool or str
+        ``true`` to export the filter, or the path of an exported FMU.
+    make_filter : callable
+        ``make_filter()`` returns what is exported (anything with a C form).
+    ctx : BuildContext
+        The run's build context.
+    step_size : float or None
+        The block's own step [s].
+    bypass : bool
+        Refused: a bypassed filter has no FMU form.
+    """
     from testbed.blocks.fmu_block import FMUBlock
 
     if bypass:
