@@ -23,6 +23,7 @@ from testbed.core.errors import ConfigurationError, NonFiniteValueError, Testbed
 
 
 def versions() -> dict[str, str]:
+    """The versions a run records in run.json: testbed, JSBSim, fmpy, Python and the step-loop extension's state."""
     import fmpy
     import jsbsim
 
@@ -34,7 +35,17 @@ def versions() -> dict[str, str]:
 
 
 def build_diagram(spec: RunSpec, model=None, builtin_fmus: dict | None = None):
-    """Return ``(diagram, simulation_section, block_configs)`` of a run spec."""
+    """Return ``(diagram, simulation_section, block_configs)`` of a run spec.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    model : CampaignFile, optional
+        The run's validated config (default validated from the spec).
+    builtin_fmus : dict, optional
+        The built FMU of each ``builtin:NAME`` the run uses.
+    """
     from testbed.campaign.schema import CampaignFile
 
     model = model or CampaignFile.model_validate(spec.config, context={"base_dir": spec.base_dir})
@@ -62,7 +73,15 @@ def build_diagram(spec: RunSpec, model=None, builtin_fmus: dict | None = None):
 
 
 def unconnected_inputs(diagram: Diagram, model) -> list[str]:
-    """Every input address that no connection feeds and the block's config gives no value."""
+    """Every input address that no connection feeds and the block's config gives no value.
+
+    Parameters
+    ----------
+    diagram : Diagram
+        The run's diagram.
+    model : CampaignFile
+        The run's validated config.
+    """
     fed = set(diagram.source_of())
     out = []
     for name, blk in diagram.blocks.items():
@@ -76,7 +95,15 @@ def unconnected_inputs(diagram: Diagram, model) -> list[str]:
 def recorded_ports(diagram: Diagram, model) -> list[str]:
     """The ports a run records: ``simulation.record`` (default every output port), then every column the
     filter statistics read that is not in it (an exported filter FMU has no output echoing its nominal-command
-    input, so that input's signal is recorded by the input's address)."""
+    input, so that input's signal is recorded by the input's address).
+
+    Parameters
+    ----------
+    diagram : Diagram
+        The run's diagram.
+    model : CampaignFile
+        The run's validated config.
+    """
     rec = model.simulation.record
     ports = list(rec) if rec is not None else [f"{n}.{p.name}" for n, b in diagram.blocks.items() for p in b.outputs]
     have = set(ports)
@@ -100,6 +127,13 @@ def profiles(model, result) -> dict:
 
     Returns ``{"time": [t0, t1], "signals": {column: [values]}}``; linear interpolation of the samples, NaN
     past the last one (a run that ended early).
+
+    Parameters
+    ----------
+    model : CampaignFile
+        The run's validated config.
+    result : SimulationResult
+        The run's recorded signals.
     """
     import numpy as np
 
@@ -124,6 +158,15 @@ def _finite_or_none(x):
 
 
 def write_json_atomic(path: Path, obj) -> None:
+    """Write ``obj`` as JSON to ``path`` through a temporary file, so that a reader never sees half a file.
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+    obj : object
+        JSON-serialisable data (other values are written as their ``str``).
+    """
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(obj, indent=1, default=str))
     os.replace(tmp, path)
@@ -131,6 +174,15 @@ def write_json_atomic(path: Path, obj) -> None:
 
 def execute_run(spec: RunSpec, out_dir: Path, builtin_fmus: dict | None = None) -> dict:
     """Run one spec and write ``runs/<run_id>/timeseries.csv`` (or ``.parquet``), ``timings.csv`` and ``run.json``.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    out_dir : Path
+        The campaign's results folder.
+    builtin_fmus : dict, optional
+        The built FMU of each ``builtin:NAME`` the run uses.
 
     Returns
     -------
@@ -226,7 +278,19 @@ def _is_timing(column: str) -> bool:
 
 
 def error_record(spec: RunSpec, out_dir: Path, message: str, wall_s: float) -> dict:
-    """Write the run.json of a run whose worker died or timed out."""
+    """Write the run.json of a run whose worker died or timed out.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    out_dir : Path
+        The campaign's results folder.
+    message : str
+        What happened.
+    wall_s : float
+        Wall-clock time spent [s].
+    """
     run_dir = Path(out_dir) / "runs" / spec.run_id
     run_dir.mkdir(parents=True, exist_ok=True)
     record = {"run_id": spec.run_id, "index": spec.index, "params": spec.params, "seed": spec.seed,

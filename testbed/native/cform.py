@@ -62,7 +62,13 @@ TB_EXPORT_PREAMBLE = """#include <math.h>
 
 
 def c_double(v: float) -> str:
-    """A C literal of ``v`` (``INFINITY`` / ``-INFINITY``, round-trip precision otherwise)."""
+    """A C literal of ``v`` (``INFINITY`` / ``-INFINITY``, round-trip precision otherwise).
+
+    Parameters
+    ----------
+    v : float
+        The value.
+    """
     v = float(v)
     if v == float("inf"):
         return "INFINITY"
@@ -186,7 +192,13 @@ class CForm:
 
 
 def has_c_form(obj) -> bool:
-    """Whether ``obj`` implements the C-form interface (a ``c_form`` method)."""
+    """Whether ``obj`` implements the C-form interface (a ``c_form`` method).
+
+    Parameters
+    ----------
+    obj : object
+        A block or a filter.
+    """
     return callable(getattr(obj, "c_form", None))
 
 
@@ -230,19 +242,37 @@ class CFormEngine:
         return io
 
     def reset(self, io) -> None:
-        """The internal state of ``io`` at the start, then :meth:`prepare`."""
+        """The internal state of ``io`` at the start, then :meth:`prepare`.
+
+        Parameters
+        ----------
+        io : ctypes array of double
+            A buffer of the form's layout (:meth:`new_buffer`).
+        """
         self._lib.tbx_reset(io)
         self.prepare(io)
 
     def prepare(self, io) -> None:
-        """Run ``tbx_prepare`` on ``io``; a refused parameter raises :class:`ConfigurationError`."""
+        """Run ``tbx_prepare`` on ``io``; a refused parameter raises :class:`ConfigurationError`.
+
+        Parameters
+        ----------
+        io : ctypes array of double
+            A buffer of the form's layout (:meth:`new_buffer`).
+        """
         msg = ctypes.create_string_buffer(512)
         rc = self._lib.tbx_prepare(ctypes.addressof(io), msg, 512)
         if rc != 0:
             raise ConfigurationError(f"{self.form.name}: {msg.value.decode(errors='replace')}")
 
     def evaluator(self, io):
-        """``run() -> int``: one ``tbx_eval`` on ``io`` (through the step-loop extension when available)."""
+        """``run() -> int``: one ``tbx_eval`` on ``io`` (through the step-loop extension when available).
+
+        Parameters
+        ----------
+        io : ctypes array of double
+            A buffer of the form's layout (:meth:`new_buffer`).
+        """
         ext = fastcall.load()
         fn = self._eval
         if ext is None:
@@ -251,7 +281,13 @@ class CFormEngine:
                           (self._lib, io))
 
     def advancer(self, io):
-        """``advance(h) -> int``: write ``h`` and run ``tbx_advance`` on ``io``."""
+        """``advance(h) -> int``: write ``h`` and run ``tbx_advance`` on ``io``.
+
+        Parameters
+        ----------
+        io : ctypes array of double
+            A buffer of the form's layout (:meth:`new_buffer`).
+        """
         ext = fastcall.load()
         fn, k = self._advance, self.form.h_offset
         if ext is None:
@@ -272,6 +308,15 @@ def compile_form(form: CForm, *, compiled, owner: str) -> tuple[CFormEngine | No
     """Build the in-process engine of ``form`` for ``compiled`` in {True, False, "auto"}.
 
     Returns ``(engine or None, reason)``; ``compiled=True`` raises when it cannot be built.
+
+    Parameters
+    ----------
+    form : CForm
+        The C form.
+    compiled : bool or "auto"
+        True requires the engine, False declines it, "auto" builds it when a compiler is found.
+    owner : str
+        Who asks, for messages.
     """
     if compiled not in (True, False, "auto"):
         raise ConfigurationError(f"{owner}: compiled must be True, False or 'auto', got {compiled!r}")
@@ -289,7 +334,15 @@ def compile_form(form: CForm, *, compiled, owner: str) -> tuple[CFormEngine | No
 
 
 def names_array(name: str, values: Sequence[str]) -> str:
-    """``static const char* name[] = {...};`` of C string literals (at least one element)."""
+    """``static const char* name[] = {...};`` of C string literals (at least one element).
+
+    Parameters
+    ----------
+    name : str
+        The C array's name.
+    values : sequence of str
+        The strings.
+    """
     from testbed.fmi.packaging import c_string
 
     vals = [c_string(v) for v in values] or ['""']
@@ -298,7 +351,15 @@ def names_array(name: str, values: Sequence[str]) -> str:
 
 @dataclass
 class EngineInfo:
-    """Which engine a block runs (``"c"`` or ``"python"``) and why not C (the campaign records both)."""
+    """Which engine a block runs (``"c"`` or ``"python"``) and why not C (the campaign records both).
+
+    Parameters
+    ----------
+    engine : {"c", "python"}
+        The engine.
+    engine_reason : str
+        Why not C (empty on the C engine).
+    """
 
     engine: str
     engine_reason: str = ""
@@ -312,6 +373,17 @@ def attach_c_engine(block, form_fn, compiled, owner: str) -> EngineInfo:
     ``tbx_eval`` / ``tbx_advance`` call on the form's buffer (kept as ``block._c_io``), and ``block._c_reset()``
     restores the buffer's start (call it from ``initialize``).  Returns the engine (Python when the compiler is
     missing and ``compiled = "auto"``, with the reason).
+
+    Parameters
+    ----------
+    block : PythonBlock
+        The block.
+    form_fn : callable
+        ``form_fn() -> CForm``, the block's C form.
+    compiled : bool or "auto"
+        As for :func:`compile_form`.
+    owner : str
+        Who asks, for messages.
     """
     if compiled not in (True, False, "auto"):
         raise ConfigurationError(f"{owner}: compiled must be True, False or 'auto', got {compiled!r}")
