@@ -26,7 +26,19 @@ def _k(axis_name: str | None) -> int:
 
 
 def render(spec: dict, arrays: dict, path_stem: Path, formats=("png", "svg")) -> list[Path]:
-    """Draw one figure description of the report (a plotly figure dict) with matplotlib and save it."""
+    """Draw one figure description of the report (a plotly figure dict) with matplotlib and save it.
+
+    Parameters
+    ----------
+    spec : dict
+        A figure description of the report (a plotly figure dict).
+    arrays : dict
+        The report's stored arrays, by reference.
+    path_stem : Path
+        The output path without suffix.
+    formats : tuple of str
+        File formats (``png``, ``svg``).
+    """
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -142,6 +154,19 @@ def render(spec: dict, arrays: dict, path_stem: Path, formats=("png", "svg")) ->
 
 
 def arr_2d(v, arr):
+    """A 2-D array of floats from a figure description's list of rows (each row resolved by ``arr``).
+
+    Parameters
+    ----------
+    v : list of list
+        The rows.
+    arr : callable
+        Resolves a row (a stored array reference or a list) to numbers.
+
+    Returns
+    -------
+    ndarray
+    """
     import numpy as np
 
     return np.array([arr(r) for r in v], float)
@@ -183,6 +208,15 @@ def write_figures(out_dir: str | Path, formats=("png", "svg"), campaign=None) ->
 
     Returns the written paths.  Raises :class:`ConfigurationError` when the folder is not a results folder or
     matplotlib is not installed (the ``figures`` extra).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The results folder.
+    formats : tuple of str
+        File formats (``png``, ``svg``).
+    campaign : Campaign, optional
+        The campaign (default read from the folder).
     """
     try:
         import matplotlib  # noqa: F401

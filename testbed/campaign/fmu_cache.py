@@ -19,6 +19,7 @@ _ROOT = data_root()
 
 
 def source_stamp() -> str:
+    """A hash of every source the built-in FMUs are built from (the cache key: an edit rebuilds them)."""
     h = hashlib.sha256()
     pkg = Path(__file__).resolve().parents[1]
     files = sorted((pkg / "models").rglob("*")) + [pkg / "fmubuild.py", pkg / "hybridbuild.py"]
@@ -32,6 +33,17 @@ def source_stamp() -> str:
 
 
 def builtin_keys(campaign) -> set[tuple[str, int, str]]:
+    """The built-in FMUs a campaign runs, ``(name, fmi_version, interface)``, over every value its sweep gives.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The loaded campaign.
+
+    Returns
+    -------
+    set of tuple
+    """
     from testbed.campaign.blocks.plants import FMUConfig
 
     keys = set()
@@ -91,4 +103,16 @@ def builtin_fmu(model: str, fmi: int = 2, kind: str = "cs") -> Path:
 
 
 def builtin_fmus_for(campaign) -> dict:
+    """The built-in FMUs of a campaign, built (or taken from the cache), by :func:`builtin_keys` key.
+
+    Parameters
+    ----------
+    campaign : Campaign
+        The loaded campaign.
+
+    Returns
+    -------
+    dict
+        Key to the FMU's path (str).
+    """
     return {k: str(builtin_fmu(*k)) for k in sorted(builtin_keys(campaign))}

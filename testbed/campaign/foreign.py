@@ -26,6 +26,17 @@ def _name(text: str, default: str) -> str:
 
 
 def is_jsbsim_script(path: Path) -> bool:
+    """Whether ``path`` is a JSBSim script (an XML file whose start holds ``<runscript``).
+
+    Parameters
+    ----------
+    path : Path
+        The file.
+
+    Returns
+    -------
+    bool
+    """
     if not (path.is_file() and path.suffix.lower() == ".xml"):
         return False
     head = path.read_bytes()[:4096]
@@ -33,7 +44,13 @@ def is_jsbsim_script(path: Path) -> bool:
 
 
 def ssp_campaign(path: Path) -> dict:
-    """The campaign dict of one SSP, run as written."""
+    """The campaign dict of one SSP, run as written.
+
+    Parameters
+    ----------
+    path : Path
+        The SSP file.
+    """
     from testbed.fmi.archive import read_fmu
     from testbed.ssp.reader import read_ssp
     from testbed.ssp.system import system_block
@@ -75,7 +92,13 @@ def ssp_campaign(path: Path) -> dict:
 
 
 def campaign_file(path: str | Path) -> Path:
-    """The campaign file to load for ``path`` (see the module docstring)."""
+    """The campaign file to load for ``path`` (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        A campaign file, an SSP or a JSBSim script.
+    """
     from testbed.native.compiler import cache_root
     from testbed.ssp.reader import is_ssp
 

@@ -69,6 +69,15 @@ class Rk4Step:
     ``step(t, h)`` returns the flags :data:`STATE_EVENT` (an indicator changed
     its domain; ``completedIntegratorStep`` was not called), :data:`STEP_EVENT`
     and :data:`TERMINATE` (what ``completedIntegratorStep`` returned).
+
+    Parameters
+    ----------
+    inst : FmiInstance
+        The Model Exchange instance.
+    x : ctypes array of double
+        The n states, updated in place.
+    events : tuple of ctypes arrays, optional
+        ``(z, z_prev, start)`` as for :meth:`FmiInstance.me_rk4`.
     """
 
     def __init__(self, inst, x, events=None) -> None:
@@ -186,7 +195,13 @@ class ModelExchange:
 
     # -- set-up ---------------------------------------------------------------
     def initialize(self, t0: float) -> None:
-        """After ``exitInitializationMode``: the initial event iteration, then continuous-time mode."""
+        """After ``exitInitializationMode``: the initial event iteration, then continuous-time mode.
+
+        Parameters
+        ----------
+        t0 : float
+            Start time [s].
+        """
         self.time = t0
         self._iterate(t0, "at the end of initialization")
         self.calls.enter_continuous_time_mode()
@@ -241,7 +256,15 @@ class ModelExchange:
             self._cvode.reset(t)
 
     def input_event(self, set_values, t: float | None = None) -> None:
-        """Set discrete inputs (``set_values()`` does it) in event mode at the current time, then iterate."""
+        """Set discrete inputs (``set_values()`` does it) in event mode at the current time, then iterate.
+
+        Parameters
+        ----------
+        set_values : callable
+            ``set_values()`` writes the new inputs.
+        t : float, optional
+            Time [s] (default the current time).
+        """
         if self.mode != "continuous":
             set_values()  # initialization mode: any input may be set
             return
@@ -473,7 +496,15 @@ class ModelExchange:
 
     # -- the step ---------------------------------------------------------------
     def step(self, t: float, h: float) -> None:
-        """Advance from ``t`` to ``t + h`` with the inputs held, handling every event on the way."""
+        """Advance from ``t`` to ``t + h`` with the inputs held, handling every event on the way.
+
+        Parameters
+        ----------
+        t : float
+            Start of the step [s].
+        h : float
+            Step [s].
+        """
         if self.solver == "rk4":
             self._rk4(t, h)
         else:
@@ -491,6 +522,11 @@ class ModelExchange:
         event on (at initialization, or scheduled by an event) every step is
         :meth:`step`.  Called before :meth:`initialize` (the master binds the step
         at set-up).
+
+        Parameters
+        ----------
+        plain : bool
+            The block has no discrete inputs (see above).
         """
         full = self.step
         if not (plain and self.solver == "rk4"):
@@ -523,6 +559,13 @@ class ModelExchange:
         return (list(self.x), list(self.z_prev), self.next_time, self.time, self.mode)
 
     def restore(self, snap: tuple) -> None:
+        """Restore what :meth:`snapshot` kept (after the FMU state itself was set).
+
+        Parameters
+        ----------
+        snap : tuple
+            Output of :meth:`snapshot`.
+        """
         x, z_prev, self.next_time, self.time, self.mode = snap
         self.x[:] = x
         self.z_prev[:] = z_prev
