@@ -7,6 +7,18 @@ from pathlib import Path
 
 
 def cmd_validate(args) -> int:
+    """``testbed validate FILE``: load the campaign and build every run's diagram without stepping it.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
     from testbed.campaign.foreign import campaign_file
     from testbed.campaign.spec import load_campaign, parse_overrides
 
@@ -17,6 +29,18 @@ def cmd_validate(args) -> int:
 
 
 def cmd_run(args) -> int:
+    """``testbed run FILE``: run a campaign file, an SSP or a JSBSim script; the exit code of :func:`exit_code`.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
     from testbed.campaign.foreign import campaign_file
     from testbed.campaign.runner import run_campaign
     from testbed.campaign.spec import load_campaign, parse_overrides
@@ -40,6 +64,11 @@ def exit_code(counts: dict[str, int]) -> int:
     """0 every run passed (within tolerance included), 1 some failed or inconclusive, 3 some ended in error.
 
     (2 is bad input: the campaign file, an argument, an FMU that cannot be read; nothing is run.)
+
+    Parameters
+    ----------
+    counts : dict of str to int
+        Runs per status.
     """
     if counts.get("error", 0):
         return EXIT_ERROR
@@ -49,6 +78,18 @@ def exit_code(counts: dict[str, int]) -> int:
 
 
 def cmd_report(args) -> int:
+    """``testbed report DIR [--figures]``: write report.html of a results folder (and its static figures).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
     from testbed.campaign.report import write_report
 
     print(write_report(args.dir))
@@ -61,6 +102,18 @@ def cmd_report(args) -> int:
 
 
 def cmd_list(args) -> int:
+    """``testbed list``: the aircraft, built-in FMUs, block kinds, safety filters, criteria and shipped campaigns.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
     from testbed.campaign.catalog import catalog_text
 
     print(catalog_text())
@@ -68,6 +121,18 @@ def cmd_list(args) -> int:
 
 
 def cmd_schema(args) -> int:
+    """``testbed schema [--format json]``: the campaign-file reference (Markdown) or its JSON schema.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
     from testbed.campaign.docs import json_schema, markdown_reference
 
     if args.format == "json":
@@ -80,6 +145,13 @@ def cmd_schema(args) -> int:
 
 
 def add_commands(sub) -> None:
+    """Add the campaign sub-commands to the ``testbed`` parser.
+
+    Parameters
+    ----------
+    sub : argparse subparsers
+        The ``testbed`` parser's sub-commands.
+    """
     p = sub.add_parser("run", help="run a campaign file, an SSP (.ssp or a folder with SystemStructure.ssd) or a "
                                    "JSBSim script")
     p.add_argument("file", help="campaign file (TOML, JSON), SSP, or JSBSim script (.xml)")

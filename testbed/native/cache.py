@@ -29,7 +29,19 @@ KEEP_RECENT_S = 600.0
 
 @dataclass(frozen=True)
 class Entry:
-    """One cache entry: ``kind`` is its folder (``fmus``, ``filters``, ...)."""
+    """One cache entry: ``kind`` is its folder (``fmus``, ``filters``, ...).
+
+    Parameters
+    ----------
+    path : Path
+        The entry (a build directory or a file).
+    kind : str
+        Its folder.
+    bytes : int
+        Its size on disk.
+    last_used : float
+        When it was last used (seconds since the epoch).
+    """
 
     path: Path
     kind: str
@@ -38,6 +50,7 @@ class Entry:
 
 
 def max_bytes() -> int:
+    """The cache's cap in bytes (``$TESTBED_CACHE_MAX_MB`` MiB, default :data:`DEFAULT_MAX_MB`)."""
     text = os.environ.get("TESTBED_CACHE_MAX_MB")
     if text is None:
         return DEFAULT_MAX_MB * 2**20
@@ -64,7 +77,13 @@ def _size(p: Path) -> int:
 
 
 def entries(root: Path | None = None) -> list[Entry]:
-    """Every entry, least recently used first."""
+    """Every entry, least recently used first.
+
+    Parameters
+    ----------
+    root : Path, optional
+        The cache folder (default :func:`~testbed.native.compiler.cache_root`).
+    """
     root = root or cache_root()
     out = []
     if not root.is_dir():
@@ -79,7 +98,13 @@ def entries(root: Path | None = None) -> list[Entry]:
 
 
 def touch(path: Path) -> None:
-    """Mark the entry holding ``path`` as used now."""
+    """Mark the entry holding ``path`` as used now.
+
+    Parameters
+    ----------
+    path : Path
+        A file or folder inside the cache.
+    """
     root = cache_root().resolve()
     p = Path(path).resolve()
     try:
@@ -94,7 +119,15 @@ def touch(path: Path) -> None:
 
 
 def evict(cap: int | None = None, *, now: float | None = None) -> list[Entry]:
-    """Remove least-recently-used entries until the cache holds at most ``cap`` bytes; returns those removed."""
+    """Remove least-recently-used entries until the cache holds at most ``cap`` bytes; returns those removed.
+
+    Parameters
+    ----------
+    cap : int, optional
+        Bytes allowed (default :func:`max_bytes`).
+    now : float, optional
+        The present time (seconds since the epoch; default the clock).
+    """
     cap = max_bytes() if cap is None else cap
     now = time.time() if now is None else now
     es = entries()
@@ -115,13 +148,25 @@ def evict(cap: int | None = None, *, now: float | None = None) -> list[Entry]:
 
 
 def added(path: Path) -> None:
-    """Call after building a new entry at ``path``: mark it and keep the cache under its cap."""
+    """Call after building a new entry at ``path``: mark it and keep the cache under its cap.
+
+    Parameters
+    ----------
+    path : Path
+        The new entry.
+    """
     touch(path)
     evict()
 
 
 def clear(kind: str | None = None) -> list[Entry]:
-    """Remove every entry (of one kind); returns those removed."""
+    """Remove every entry (of one kind); returns those removed.
+
+    Parameters
+    ----------
+    kind : str, optional
+        Only the entries of this folder.
+    """
     removed = []
     for e in entries():
         if kind is None or e.kind == kind:
@@ -134,6 +179,7 @@ def clear(kind: str | None = None) -> list[Entry]:
 
 
 def info_text() -> str:
+    """What ``testbed cache info`` prints: the cache's folder, cap, total and size per kind."""
     es = entries()
     lines = [f"build cache: {cache_root()}", f"cap: {max_bytes() / 2**20:.0f} MiB (TESTBED_CACHE_MAX_MB)",
              f"total: {sum(e.bytes for e in es) / 2**20:.1f} MiB in {len(es)} entries"]
@@ -148,6 +194,18 @@ def info_text() -> str:
 
 
 def main(argv: list[str]) -> int:
+    """``testbed cache info|clear [--kind KIND]``.
+
+    Parameters
+    ----------
+    argv : list of str
+        The command's arguments.
+
+    Returns
+    -------
+    int
+        The exit code.
+    """
     import argparse
 
     p = argparse.ArgumentParser(prog="testbed cache", description="Inspect or empty the build cache.")
