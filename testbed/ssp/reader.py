@@ -51,7 +51,17 @@ _TYPES = ("Real", "Integer", "Boolean", "Enumeration", "String", "Binary")
 
 @dataclass(frozen=True)
 class Unit:
-    """An ``ssc:Unit``: SI base-unit exponents and ``value_SI = factor * value + offset``."""
+    """An ``ssc:Unit``: SI base-unit exponents and ``value_SI = factor * value + offset``.
+
+    Parameters
+    ----------
+    name : str
+        The unit's name.
+    exponents : tuple of (str, int)
+        Exponent of each SI base unit (``("m", 1), ("s", -1)``).
+    factor, offset : float
+        The conversion to SI.
+    """
 
     name: str
     exponents: tuple[tuple[str, int], ...]
@@ -61,6 +71,20 @@ class Unit:
 
 @dataclass(frozen=True)
 class Connector:
+    """A connector of the system or of a component.
+
+    Parameters
+    ----------
+    name : str
+        The connector's name (an FMU variable for a component).
+    kind : str
+        ``input``, ``output``, ``parameter`` ...
+    type : str
+        The value type (``Real``, ``Integer``, ``Boolean`` ...).
+    unit : str, optional
+        Its unit (a name of the SSP's units).
+    """
+
     name: str
     kind: str
     type: str = "Real"
@@ -69,7 +93,21 @@ class Connector:
 
 @dataclass
 class Component:
-    """A component of the system: an FMU and the start values its parameter bindings give."""
+    """A component of the system: an FMU and the start values its parameter bindings give.
+
+    Parameters
+    ----------
+    name : str
+        The component's name.
+    source : str
+        Its ``source`` attribute (the FMU inside the SSP).
+    path : Path
+        The FMU file.
+    connectors : list of Connector
+        Its connectors.
+    parameters : dict
+        Start values by variable name, from the parameter bindings.
+    """
 
     name: str
     source: str
@@ -80,7 +118,17 @@ class Component:
 
 @dataclass(frozen=True)
 class Connection:
-    """``start -> end``; an element of None is the system itself. ``end = factor * start + offset``."""
+    """``start -> end``; an element of None is the system itself. ``end = factor * start + offset``.
+
+    Parameters
+    ----------
+    start_element, end_element : str or None
+        The components (None: the system's own connector).
+    start_connector, end_connector : str
+        The connectors.
+    factor, offset : float
+        The linear transformation (unit conversion) of the connection.
+    """
 
     start_element: str | None
     start_connector: str
@@ -90,6 +138,7 @@ class Connection:
     offset: float = 0.0
 
     def label(self) -> str:
+        """``element.connector -> element.connector`` for messages."""
         a = f"{self.start_element}.{self.start_connector}" if self.start_element else self.start_connector
         b = f"{self.end_element}.{self.end_connector}" if self.end_element else self.end_connector
         return f"{a} -> {b}"
@@ -97,7 +146,29 @@ class Connection:
 
 @dataclass
 class SystemStructure:
-    """A parsed SSP: its root folder (unpacked), the system and its settings."""
+    """A parsed SSP: its root folder (unpacked), the system and its settings.
+
+    Parameters
+    ----------
+    name : str
+        The SSP's file or folder name.
+    root : Path
+        The unpacked folder.
+    system_name : str
+        The system's name.
+    components : list of Component
+        Its components.
+    connectors : list of Connector
+        The system's own connectors.
+    connections : list of Connection
+        Its connections.
+    units : dict of str to Unit
+        The units the SSP defines.
+    start_time, stop_time, step_size : float, optional
+        The default experiment and the communication step [s], when given.
+    method : str, optional
+        The master algorithm the SSP's annotation names (``gauss-seidel``, ``jacobi``).
+    """
 
     name: str
     root: Path
@@ -112,6 +183,17 @@ class SystemStructure:
     method: str | None = None
 
     def component(self, name: str) -> Component:
+        """The component called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            Component name.
+
+        Returns
+        -------
+        Component
+        """
         for c in self.components:
             if c.name == name:
                 return c
@@ -127,7 +209,15 @@ def _parser():
 
 
 def parse_xml(data: bytes, what: str):
-    """Parse an SSP document safely (see the module docstring); a DOCTYPE is refused."""
+    """Parse an SSP document safely (see the module docstring); a DOCTYPE is refused.
+
+    Parameters
+    ----------
+    data : bytes
+        The document.
+    what : str
+        What it is, for messages.
+    """
     from lxml import etree
 
     try:
@@ -151,7 +241,13 @@ def _validate(root, schema: str, what: str) -> None:
 
 
 def is_ssp(path: str | Path) -> bool:
-    """Whether ``path`` is an ``.ssp`` file or a folder holding ``SystemStructure.ssd``."""
+    """Whether ``path`` is an ``.ssp`` file or a folder holding ``SystemStructure.ssd``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file or folder.
+    """
     p = Path(path)
     return (p.is_file() and p.suffix.lower() == ".ssp") or (p.is_dir() and (p / "SystemStructure.ssd").is_file())
 
@@ -161,6 +257,11 @@ def unpacked_root(path: str | Path) -> Path:
 
     The archive is checked as an FMU is (no member outside the folder, no links, size and ratio limits:
     :func:`testbed.fmi.archive.check_members`) and unpacked under a key that hashes its content.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.ssp`` archive or folder.
     """
     from testbed.fmi.archive import check_members
     from testbed.native.compiler import cache_root
@@ -317,6 +418,11 @@ def _annotation(root) -> tuple[float | None, str | None]:
 def read_ssp(path: str | Path) -> SystemStructure:
     """Parse an SSP (``.ssp`` archive or unpacked folder).
 
+    Parameters
+    ----------
+    path : str or Path
+        The ``.ssp`` archive or folder.
+
     Raises
     ------
     ConfigurationError
@@ -408,6 +514,15 @@ def read_ssp(path: str | Path) -> SystemStructure:
 
 def conversion(units: dict[str, Unit], src: str | None, dst: str | None, what: str) -> tuple[float, float] | None:
     """``(factor, offset)`` with ``value_dst = factor * value_src + offset``, or None when no conversion is needed.
+
+    Parameters
+    ----------
+    units : dict of str to Unit
+        The SSP's units.
+    src, dst : str or None
+        The units of the start and of the end.
+    what : str
+        The connection, for messages.
 
     Raises
     ------
