@@ -249,8 +249,8 @@ class PredictiveEngine:
         from testbed.native.cform import TB_EXPORT_PREAMBLE
 
         ro = self.rollout
-        fns = [self.pre_fn, ro.start_fn, ro.step_fn]
-        for f, expected in zip(fns, ("tbp_pre", "tbp_start", "tbp_step")):
+        fns = [self.pre_fn, ro.start_fn, ro.step_fn, ro.xstep_fn, ro.sstep_fn]
+        for f, expected in zip(fns, ("tbp_pre", "tbp_start", "tbp_step", "tbp_xstep", "tbp_sstep")):
             if f.name() != expected:
                 raise ConfigurationError(f"predictive engine {self.name!r}: function {f.name()!r} must be named "
                                          f"{expected!r} (build the rollout with name='tbp')")

@@ -220,7 +220,8 @@ class Rollout:
         Sn = S + h / 6.0 * (AS + 2.0 * d2 + 2.0 * d3 + d4)
         fn = Ffun(xn)
         ASn = JF(xn, Sn)
-        xs, vs, gs = [], [], []
+        vfun_p = ca.Function("v", [x, pp], [ca.densify(values)])
+        xs, vs, gs, vxs = [], [], [], []
         for j in range(1, self.M + 1):
             w00, w10, w01, w11 = hermite_weights(j / self.M)
             if j == self.M:
@@ -232,6 +233,7 @@ class Rollout:
             xs.append(xj)
             vs.append(vj)
             gs.append(gj)
+            vxs.append(vfun_p(xj, pp))
         # common subexpressions eliminated (the RK4 stages, the dense-output samples and their gradients share
         # most of their terms): the same values with fewer operations in the generated C
         self.start_fn = ca.Function(f"{name}_start", [x, pp], [seed, F, JF(x, seed), *gfun(x, seed)],
@@ -241,6 +243,15 @@ class Rollout:
             [ca.densify(e) for e in (xn, Sn, fn, ASn, ca.horzcat(*xs), ca.horzcat(*vs), ca.horzcat(*gs))],
             ["x", "S", "f", "AS", "p"], ["x_next", "S_next", "f_next", "AS_next", "X_sub", "V_sub", "G_sub"],
             {"cse": True})
+        # the two halves of that step for the C engine's two passes (csrc/tb_pred.c): the path and its samples
+        # without sensitivities, then the sensitivities alone up to the samples that the reduction
+        # differentiates; the same expressions, so the same numbers in the same order
+        self.xstep_fn = ca.Function(
+            f"{name}_xstep", [x, f, pp], [ca.densify(e) for e in (xn, fn, ca.horzcat(*xs), ca.horzcat(*vxs))],
+            ["x", "f", "p"], ["x_next", "f_next", "X_sub", "V_sub"], {"cse": True})
+        self.sstep_fn = ca.Function(
+            f"{name}_sstep", [x, S, f, AS, pp], [ca.densify(e) for e in (xn, Sn, fn, ASn)],
+            ["x", "S", "f", "AS", "p"], ["x_next", "S_next", "f_next", "AS_next"], {"cse": True})
         self._traj = None
 
     @property

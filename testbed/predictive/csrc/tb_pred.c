@@ -4,6 +4,8 @@
  *   tbp_pre(x, p)   -> u_ref (NU)                  (escape command u0, or zeros)
  *   tbp_start(x, p) -> (S0, f0, AS0, values0, gS0)
  *   tbp_step(x, S, f, AS, p) -> (x+, S+, f+, AS+, X_sub (NX x M), V_sub (NV x M), G_sub (NQ x M))
+ *   tbp_xstep(x, f, p) -> (x+, f+, X_sub, V_sub)        (the same step without sensitivities)
+ *   tbp_sstep(x, S, f, AS, p) -> (x+, S+, f+, AS+)      (the same step without samples)
  * (p: the TB_NPAR parameters of the prediction at io[TB_PAR], a terrain table)
  *                   (RK4 map, its forward sensitivity, and M dense-output samples of h [, escape event]
  *                    and grad h . S per step)
@@ -175,6 +177,7 @@ TB_EXPORT int tbp_filter_step(double* io) {
     const double* un = io + TB_NX;
     double* out = io + TB_OUT;
     double x[TB_NX], S[TB_NX * TB_NQ], f[TB_NX], AS[TB_NX * TB_NQ];
+    double S0[TB_NX * TB_NQ], f0[TB_NX], AS0[TB_NX * TB_NQ];
     double xn[TB_NX], Sn[TB_NX * TB_NQ], fn[TB_NX], ASn[TB_NX * TB_NQ];
     double Xsub[TB_NX * TB_M], Vsub[TB_NV * TB_M + 1], v0[TB_NV + 1];
     double uref[TB_NU], u[TB_NU], a[TB_NU];
@@ -190,19 +193,20 @@ TB_EXPORT int tbp_filter_step(double* io) {
 
     tr.kmin = 0; tr.kend = TB_NS - 1; tr.kc = -1; tr.closed = 0;
     memcpy(tr.xc, x0, sizeof(tr.xc));
-    memcpy(x, x0, sizeof(x));
     arg[0] = x0; arg[1] = io + TB_PAR; res[0] = uref; tbp_pre(arg, res, iw, w, 0);
-    arg[0] = x0; arg[1] = io + TB_PAR; res[0] = S; res[1] = f; res[2] = AS; res[3] = v0; res[4] = tbp_g;
+    arg[0] = x0; arg[1] = io + TB_PAR; res[0] = S0; res[1] = f0; res[2] = AS0; res[3] = v0; res[4] = tbp_g;
     tbp_start(arg, res, iw, w, 0);
     tbp_h[0] = v0[0];
     tbp_ev[0] = TB_NV > 1 ? v0[1] : 1.0;
     stop = tbp_visit(&tr, 0, x0);
     nsamp = 1;
+    /* pass 1: the path and its samples, no sensitivities (the reduction needs the values at every sample) */
+    memcpy(x, x0, sizeof(x));
+    memcpy(f, f0, sizeof(f));
     for (k = 0; k < TB_N && !stop; ++k) {
-        arg[0] = x; arg[1] = S; arg[2] = f; arg[3] = AS; arg[4] = io + TB_PAR;
-        res[0] = xn; res[1] = Sn; res[2] = fn; res[3] = ASn; res[4] = Xsub; res[5] = Vsub;
-        res[6] = tbp_g + (k * TB_M + 1) * TB_NQ;
-        tbp_step(arg, res, iw, w, 0);
+        arg[0] = x; arg[1] = f; arg[2] = io + TB_PAR;
+        res[0] = xn; res[1] = fn; res[2] = Xsub; res[3] = Vsub;
+        tbp_xstep(arg, res, iw, w, 0);
         for (j = 0; j < TB_M; ++j) {
             i = k * TB_M + j + 1;
             tbp_h[i] = Vsub[j * TB_NV];
@@ -211,9 +215,43 @@ TB_EXPORT int tbp_filter_step(double* io) {
             if (tbp_visit(&tr, i, Xsub + j * TB_NX)) { stop = 1; break; }
         }
         memcpy(x, xn, sizeof(x));
-        memcpy(S, Sn, sizeof(S));
         memcpy(f, fn, sizeof(f));
-        memcpy(AS, ASn, sizeof(AS));
+    }
+    /* pass 2: the sensitivities, only as far as the samples whose gradients the reduction reads (the refined
+     * minimum's neighbours; for mode 2 also the first crossing), and grad h . S only in the steps that hold
+     * them.  The same expressions as pass 1 for the path, so the same path to the last bit. */
+    {
+        int need_lo, need_hi, k_lo, k_hi;
+#if TB_MODE == 1
+        need_lo = tr.kmin - 1;
+        need_hi = tr.kmin + 1;
+        if (need_hi > tr.kend) need_hi = tr.kend;
+#else
+        need_lo = (tr.kc >= 0 ? tr.kc : tr.kmin) - 1;
+        need_hi = tr.kmin + 2;
+        if (need_hi > nsamp - 1) need_hi = nsamp - 1;
+#endif
+        if (need_lo < 1) need_lo = 1; /* sample 0's gradient comes from tbp_start */
+        k_lo = (need_lo - 1) / TB_M;  /* sample i >= 1 lies in step (i - 1) / M */
+        k_hi = need_hi >= 1 ? (need_hi - 1) / TB_M : -1;
+        memcpy(x, x0, sizeof(x));
+        memcpy(f, f0, sizeof(f));
+        memcpy(S, S0, sizeof(S));
+        memcpy(AS, AS0, sizeof(AS));
+        for (k = 0; k <= k_hi; ++k) {
+            arg[0] = x; arg[1] = S; arg[2] = f; arg[3] = AS; arg[4] = io + TB_PAR;
+            res[0] = xn; res[1] = Sn; res[2] = fn; res[3] = ASn;
+            if (k < k_lo) {
+                tbp_sstep(arg, res, iw, w, 0);
+            } else {
+                res[4] = Xsub; res[5] = Vsub; res[6] = tbp_g + (k * TB_M + 1) * TB_NQ;
+                tbp_step(arg, res, iw, w, 0);
+            }
+            memcpy(x, xn, sizeof(x));
+            memcpy(S, Sn, sizeof(S));
+            memcpy(f, fn, sizeof(f));
+            memcpy(AS, ASn, sizeof(AS));
+        }
     }
 #if TB_MODE == 1
     tbp_refine(tbp_h, tbp_g, tr.kmin, 0, tr.kend, &hs, gh, &s, gs, 0);
