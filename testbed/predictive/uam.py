@@ -45,6 +45,12 @@ edge by up to 0.1 m and the filter went infeasible), and ``T_max = 10 s``.
 Against a 0.01 s / 4-sample reference the default prediction's ``h_P`` is
 within 1.1 cm along the closed-loop run.
 
+Numerics: the casadi terrain and escape law write ``tanh``, ``sech`` and
+``sech^2`` with one ``exp`` each (:mod:`testbed.predictive.hyperbolic`; the
+same functions to a few roundoffs, derivatives included), because the
+prediction evaluates them thousands of times per filter step; the numpy
+terrain keeps libm's.
+
 Comparison: :func:`uam_hocbf` builds the high-order CBF (relative degree 2
 in ``u1``; Xiao-Cassandras-Belta survey eqs. 6, 8) of the same ``h`` with
 the same input box, with the filter helper's :class:`~testbed.filters.SafetyFilter`.
@@ -59,6 +65,7 @@ import casadi as ca
 import numpy as np
 
 from testbed.models.uam import UAMModel
+from testbed.predictive import hyperbolic
 from testbed.predictive.pbcbf import PBCBF
 
 __all__ = ["CruiseController", "EscapeParameters", "Terrain", "uam_design", "uam_escape", "uam_hocbf",
@@ -82,11 +89,14 @@ class Terrain:
 
     def expr(self, x1):
         """``y_T(x1)`` [m] on casadi SX or numpy arrays (eqs. 22-24)."""
-        lib = ca if isinstance(x1, (ca.SX, ca.MX, ca.DM)) else np
-        sech = (lambda z: 1.0 / ca.cosh(z)) if lib is ca else (lambda z: 1.0 / np.cosh(z))
+        if isinstance(x1, (ca.SX, ca.MX, ca.DM)):
+            # one exp per function (testbed.predictive.hyperbolic): the prediction samples the terrain
+            # hundreds of times per step
+            sech, tanh = hyperbolic.sech, hyperbolic.tanh
+        else:
+            sech, tanh = (lambda z: 1.0 / np.cosh(z)), np.tanh
         yh = self.a_h * (sech((x1 - self.b_h - self.d_h) / self.c_h) + sech((x1 + self.b_h - self.d_h) / self.c_h))
-        yb = self.a_b * (lib.tanh((x1 + self.b_b - self.d_b) / self.c_b)
-                         - lib.tanh((x1 - self.b_b - self.d_b) / self.c_b))
+        yb = self.a_b * (tanh((x1 + self.b_b - self.d_b) / self.c_b) - tanh((x1 - self.b_b - self.d_b) / self.c_b))
         return yh + yb
 
     def __call__(self, x1):
@@ -127,10 +137,11 @@ def uam_escape(x: ca.SX, f0: ca.SX, G: ca.SX, consts, params: EscapeParameters =
     a = 2.0 * ubar
     x3, x5, x6 = x[2], x[4], x[5]
     fhat = f0 + ca.mtimes(G, ca.vertcat(a, 0.0))
-    x5d = -P.theta0 * ca.tanh(x3 / P.v0)
+    # tanh and sech^2 of x3 / v0 from one exp, and their derivatives (dx6d) with no further call
+    th3, sech2 = hyperbolic.tanh_sech2(x3 / P.v0)
+    x5d = -P.theta0 * th3
     e_theta = x5 - x5d
-    sech2 = 1.0 / ca.cosh(x3 / P.v0) ** 2
-    x6d = -(P.theta0 / P.v0) * sech2 * fhat[2] - P.omega0 * ca.tanh(e_theta / P.theta1)
+    x6d = -(P.theta0 / P.v0) * sech2 * fhat[2] - P.omega0 * hyperbolic.tanh(e_theta / P.theta1)
     dx6d = ca.mtimes(ca.jacobian(x6d, x), fhat)
     e_omega = x6 - x6d
     u2 = ell * (dx6d - P.k_s * ca.fmin(ca.fmax(e_omega / P.phi, -1.0), 1.0))
