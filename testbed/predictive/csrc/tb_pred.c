@@ -223,9 +223,9 @@ TB_EXPORT int tbp_filter_step(double* io) {
     {
         int need_lo, need_hi, k_lo, k_hi;
 #if TB_MODE == 1
-        need_lo = tr.kmin - 1;
-        need_hi = tr.kmin + 1;
-        if (need_hi > tr.kend) need_hi = tr.kend;
+        /* tbp_refine reads the neighbours only for an interior minimum */
+        need_lo = tr.kmin > 0 && tr.kmin < tr.kend ? tr.kmin - 1 : tr.kmin;
+        need_hi = tr.kmin > 0 && tr.kmin < tr.kend ? tr.kmin + 1 : tr.kmin;
 #else
         need_lo = (tr.kc >= 0 ? tr.kc : tr.kmin) - 1;
         need_hi = tr.kmin + 2;
