@@ -214,6 +214,32 @@ def test_c_engine_equals_python_engine(uam):
         assert np.max(np.abs(a[idx] - b[idx]) / (1 + np.abs(a[idx]))) < 1e-8
 
 
+def test_c_engine_second_pass_reads_the_right_samples(uam):
+    """The C step differentiates only the samples around the minimum (its second pass); wherever they fall (the
+    present state, an RK4 node whose right neighbour is in the next step, the sample after a node whose left
+    neighbour is in the previous step, between nodes) the outputs equal the Python path's, which differentiates
+    every sample."""
+    cc = CruiseController()
+    M, sdt = uam.rollout.M, uam.rollout.sample_dt
+    it = uam.output_names.index("t_crit")
+    idx = [i for i, n in enumerate(uam.output_names) if n != "solve_time"]
+    rng = np.random.default_rng(16)
+    picked: dict = {}
+    for _ in range(200):
+        x = np.array([rng.uniform(0, 300), rng.uniform(1, 30), rng.uniform(-10, 40), rng.uniform(-5, 8),
+                      rng.uniform(-0.5, 0.6), rng.uniform(-0.5, 0.5)])
+        inp = list(x) + list(cc(x))
+        k = int(round(uam.step(inp, engine="c")[it] / sdt))
+        case = "present" if k == 0 else ("node" if k % M == 0 else ("after node" if k % M == 1 else "between"))
+        picked.setdefault(case, inp)
+        if len(picked) == 4:
+            break
+    assert set(picked) == {"present", "node", "after node", "between"}
+    for case, inp in picked.items():
+        a, b = np.array(uam.step(inp, engine="python")), np.array(uam.step(inp, engine="c"))
+        assert np.max(np.abs(a[idx] - b[idx]) / (1 + np.abs(a[idx]))) < 1e-8, case
+
+
 def test_pbcbf_infeasible_outside_cp_returns_the_escape_command_and_says_so(uam):
     # heading into the hill face low and fast: h_P < 0
     x = np.array([68.0, 3.5, 34.0, -2.0, 0.5, 0.0])

@@ -18,13 +18,22 @@ samples to one barrier value and its derivative, form ONE affine row
   ``a . u`` (policy 4).
 
 Calling casadi from Python costs about 35 us per call and a rollout makes
-hundreds of them, so the fast path generates the three casadi functions to C
+hundreds of them, so the fast path generates the casadi functions to C
 (:class:`casadi.CodeGenerator`), appends ``csrc/tb_pred.c`` (loop,
 reduction, QP) with the filter's constants, compiles it with the filter
 helper's cached compiler (:func:`testbed.filters.codegen.compile_source`)
 and calls ``tbp_filter_step`` once per step through ctypes on a
 preallocated buffer.  Without a C compiler the Python path is used
 (``compiled="auto"``, with a warning and :attr:`PredictiveEngine.engine_reason`).
+
+The C step runs the prediction in two passes with the same arithmetic as the
+Python path: first the path and its samples without sensitivities (the
+reduction needs the values at every sample), then the sensitivities from the
+start only as far as the samples whose gradients the reduction reads (the
+refined minimum and its neighbours; for the predictive CBF also the first
+crossing).  Most of an escape path lies after its critical state, so the
+second pass covers a fraction of it; the path of the second pass is the
+first's to the last bit (the same expressions).
 
 Output layout of a step (names in :attr:`PredictiveEngine.output_names`):
 ``u..., <u>_nom..., status, policy, h, <H>, t_crit, t_end, flag, row_b,
@@ -244,7 +253,7 @@ class PredictiveEngine:
 
     # -- C ---------------------------------------------------------------------------------------------
     def c_source_text(self) -> str:
-        """The complete C source of a step: the three casadi functions generated to C, ``csrc/tb_pred.c``
+        """The complete C source of a step: the casadi functions generated to C, ``csrc/tb_pred.c``
         with the filter's constants, and the C-form functions (:mod:`testbed.native.cform`)."""
         from testbed.native.cform import TB_EXPORT_PREAMBLE
 

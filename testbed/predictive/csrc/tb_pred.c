@@ -4,11 +4,11 @@
  *   tbp_pre(x, p)   -> u_ref (NU)                  (escape command u0, or zeros)
  *   tbp_start(x, p) -> (S0, f0, AS0, values0, gS0)
  *   tbp_step(x, S, f, AS, p) -> (x+, S+, f+, AS+, X_sub (NX x M), V_sub (NV x M), G_sub (NQ x M))
- *   tbp_xstep(x, f, p) -> (x+, f+, X_sub, V_sub)        (the same step without sensitivities)
- *   tbp_sstep(x, S, f, AS, p) -> (x+, S+, f+, AS+)      (the same step without samples)
- * (p: the TB_NPAR parameters of the prediction at io[TB_PAR], a terrain table)
  *                   (RK4 map, its forward sensitivity, and M dense-output samples of h [, escape event]
  *                    and grad h . S per step)
+ *   tbp_xstep(x, f, p) -> (x+, f+, X_sub, V_sub)        (the same step without sensitivities: pass 1)
+ *   tbp_sstep(x, S, f, AS, p) -> (x+, S+, f+, AS+)      (the same step without samples: pass 2)
+ * (p: the TB_NPAR parameters of the prediction at io[TB_PAR], a terrain table)
  * and the #defines TB_* (sizes, mode, gains) and the arrays tb_w, tb_lo, tb_hi (TB_EXPORT comes from the
  * C-form preamble of testbed.native.cform: visible in-process, hidden in an FMU).
  *
@@ -20,6 +20,8 @@
  * (L_f H, L_g H) and the row is L_g H u >= -alpha H - L_f H.  Infeasible: the box point that maximises
  * the row (policy 4).
  * Same arithmetic, in the same order, as testbed/predictive/sensitivity.py (the Python reference).
+ * Two passes (see testbed.predictive.engine): the path and every sample's values, then the sensitivities
+ * only up to the samples whose gradients the reduction reads; tbp_g holds valid entries only there.
  */
 #include <math.h>
 #include <string.h>
