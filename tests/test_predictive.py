@@ -240,6 +240,61 @@ def test_c_engine_second_pass_reads_the_right_samples(uam):
         assert np.max(np.abs(a[idx] - b[idx]) / (1 + np.abs(a[idx]))) < 1e-8, case
 
 
+def test_terrain_upper_bound_holds_over_every_interval():
+    """The bound the C engine skips dense samples with: sup of y_T over an interval, for the paper's terrain and
+    for parameters that flip its assumptions (a trench, a negative half-width, negative widths)."""
+    from testbed.predictive.uam import Terrain
+
+    lo_s, hi_s = ca.SX.sym("lo"), ca.SX.sym("hi")
+    rng = np.random.default_rng(5)
+    for T in (Terrain(), Terrain(a_b=-4.0), Terrain(b_b=-3.0), Terrain(c_h=-2.0, c_b=-0.7), Terrain(a_h=-1.0),
+              Terrain(b_h=0.0, b_b=0.0)):
+        ub = ca.Function("ub", [lo_s, hi_s], [T.upper(lo_s, hi_s)])
+        for _ in range(300):
+            a = rng.uniform(-50, 400)
+            b = a + rng.exponential(5.0)
+            pts = np.concatenate([[a, b], rng.uniform(a, b, 200), np.clip([T.d_h, T.d_b, T.d_h - T.b_h], a, b)])
+            assert float(ub(a, b)) >= np.max(T(pts)) - 1e-12, (T, a, b)
+    # within a few cm of the terrain's own sup away from the features, at the top near them
+    T = Terrain()
+    ub = ca.Function("ub", [lo_s, hi_s], [T.upper(lo_s, hi_s)])
+    assert float(ub(170.0, 172.0)) - np.max(T(np.linspace(170, 172, 201))) < 0.05
+    assert float(ub(240.0, 241.0)) - np.max(T(np.linspace(240, 241, 11))) < 0.05
+    assert math.isnan(float(ca.Function("u0", [lo_s, hi_s], [Terrain(c_b=0.0).upper(lo_s, hi_s)])(0.0, 1.0)))
+
+
+def test_c_engine_skips_dense_samples_with_identical_outputs(uam):
+    """With the terrain bound the C engine skips the dense samples of the steps that stay clear above the minimum
+    so far; built without it (TB_HBOUND 0) it evaluates every sample.  Both give the same outputs to the bit, and
+    the bound skips most steps."""
+    import ctypes
+
+    from testbed.filters.codegen import compile_source
+
+    src = uam.c_source_text()
+    assert "#define TB_HBOUND 1\n" in src
+    libs = [ctypes.PyDLL(str(compile_source(s))) for s in (src, src.replace("#define TB_HBOUND 1\n",
+                                                                              "#define TB_HBOUND 0\n"))]
+    bufs = [uam.new_buffer() for _ in libs]
+    n_in, n_out = uam.n_in, uam.n_out
+    keep = [i for i, n in enumerate(uam.output_names) if n != "solve_time"]
+    cc = CruiseController()
+    rng = np.random.default_rng(11)
+    skipped = steps = 0
+    for _ in range(150):
+        x = np.array([rng.uniform(0, 300), rng.uniform(1, 30), rng.uniform(-10, 40), rng.uniform(-5, 8),
+                      rng.uniform(-0.5, 0.6), rng.uniform(-0.5, 0.5)])
+        outs = []
+        for lib, buf in zip(libs, bufs):
+            buf[0:n_in] = list(x) + list(cc(x))
+            lib.tbp_filter_step(buf)
+            outs.append(np.array(buf[n_in:n_in + n_out])[keep])
+        assert np.array_equal(outs[0], outs[1]), x
+        skipped += libs[0].tbp_skipped_steps()
+        steps += int(outs[0][uam.output_names.index("n_pred")]) // uam.rollout.M
+    assert skipped > 0.5 * steps, (skipped, steps)
+
+
 def test_pbcbf_infeasible_outside_cp_returns_the_escape_command_and_says_so(uam):
     # heading into the hill face low and fast: h_P < 0
     x = np.array([68.0, 3.5, 34.0, -2.0, 0.5, 0.0])

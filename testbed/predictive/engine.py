@@ -259,7 +259,12 @@ class PredictiveEngine:
 
         ro = self.rollout
         fns = [self.pre_fn, ro.start_fn, ro.step_fn, ro.xstep_fn, ro.sstep_fn]
-        for f, expected in zip(fns, ("tbp_pre", "tbp_start", "tbp_step", "tbp_xstep", "tbp_sstep")):
+        names = ["tbp_pre", "tbp_start", "tbp_step", "tbp_xstep", "tbp_sstep"]
+        bounded = self.mode == "escape" and ro.bstep_fn is not None
+        if bounded:
+            fns += [ro.bstep_fn, ro.hsub_fn]
+            names += ["tbp_bstep", "tbp_hsub"]
+        for f, expected in zip(fns, names):
             if f.name() != expected:
                 raise ConfigurationError(f"predictive engine {self.name!r}: function {f.name()!r} must be named "
                                          f"{expected!r} (build the rollout with name='tbp')")
@@ -270,6 +275,7 @@ class PredictiveEngine:
         defs = {
             "NX": self.n, "NU": self.m, "NQ": ro.q, "NV": ro.n_values, "N": ro.n_steps, "M": ro.M,
             "MODE": _MODES[self.mode], "OUT": self.n_in, "PAR": self.n_in + self.n_out, "NPAR": self.n_par,
+            "HBOUND": int(bounded),
             "SZ_ARG": max(f.sz_arg() for f in fns), "SZ_RES": max(f.sz_res() for f in fns),
             "SZ_IW": max(f.sz_iw() for f in fns), "SZ_W": max(f.sz_w() for f in fns),
         }

@@ -115,6 +115,12 @@ class PBCBF(PredictiveEngine):
     params : sequence of (str, casadi.SX, float, str), optional
         Parameters ``(name, symbol, value, unit)`` that ``f``, ``G``, ``h``, the escape controller and its
         event may use (a terrain table): tunable parameters of the filter and of its FMU.
+    h_lower : callable, optional
+        ``h_lower(lo, hi) -> casadi.SX``: a lower bound of ``h`` over the box ``lo <= x <= hi`` (SX, shape
+        (n, 1); may use ``params``), valid for every parameter value (return NaN where it is not).  The C
+        engine then skips the dense samples of ``h`` in the prediction steps whose box cannot hold a value
+        below the minimum so far (:class:`~testbed.predictive.sensitivity.Rollout`, ``value_bound``); the
+        minimum, its refinement and every output are the same as without it.
 
     Notes
     -----
@@ -126,7 +132,7 @@ class PBCBF(PredictiveEngine):
                  u_min, u_max, alpha: float = 1.0, dt: float = 0.02, horizon: float = 10.0, subsamples: int = 1,
                  weight=1.0,
                  state_names: Sequence[str], input_names: Sequence[str], compiled: bool | str = "auto",
-                 name: str = "pbcbf", params=None) -> None:
+                 name: str = "pbcbf", params=None, h_lower=None) -> None:
         if callable(escape) and not isinstance(escape, (ca.SX, ca.MX, ca.DM)):
             raise ConfigurationError(
                 f"PB-CBF {name!r}: the escape controller is a Python callable; it must be a casadi expression of "
@@ -154,7 +160,8 @@ class PBCBF(PredictiveEngine):
         params = list(params or [])
         psym = ca.vertcat(*[p[1] for p in params]) if params else None
         ro = Rollout(x, f0, dt, n_steps, seed=G, values=ca.vertcat(h, event), grads=h, subsamples=subsamples,
-                     name="tbp", params=psym, param_values=[p[2] for p in params] if params else None)
+                     name="tbp", params=psym, param_values=[p[2] for p in params] if params else None,
+                     value_bound=h_lower)
         super().__init__("escape", ro, escape, state_names=state_names, input_names=input_names, weight=weight,
                          u_min=lo, u_max=hi, alpha=alpha, value_name="h_P", compiled=compiled, name=name,
                          param_names=[p[0] for p in params], param_units=[p[3] for p in params])

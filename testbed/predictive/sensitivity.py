@@ -79,6 +79,14 @@ def hermite_weights(theta: float) -> tuple[float, float, float, float]:
     return 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + theta, -2 * t3 + 3 * t2, t3 - t2
 
 
+def _select_min(a, b):
+    return ca.if_else(a <= b, a, b)
+
+
+def _select_max(a, b):
+    return ca.if_else(a >= b, a, b)
+
+
 @dataclass
 class RolloutResult:
     """A predicted path, sampled at ``t_i = i dt / M`` (``M`` samples per RK4 step).
@@ -141,6 +149,12 @@ class Rollout:
         table): constant along a prediction, inputs of every function (values :attr:`param_values`).
     param_values : array_like, shape (k,), optional
         Their values (default zeros).
+    value_bound : callable, optional
+        ``value_bound(lo, hi) -> casadi.SX`` (scalar, may use ``params``): a lower bound of the first
+        value (``h``) over the box ``lo <= x <= hi`` (SX vectors of shape (n, 1)).  Given one, the rollout
+        also provides :attr:`bstep_fn` and :attr:`hsub_fn`, with which the C engine skips the dense
+        samples of ``h`` in a step whose box (the convex hull of the step's cubic Bezier control points,
+        which holds the whole Hermite interpolant) cannot hold a new minimum.
 
     Attributes
     ----------
@@ -162,7 +176,8 @@ class Rollout:
 
     def __init__(self, x: ca.SX, F: ca.SX, dt: float, n_steps: int, *, seed: ca.SX | None = None,
                  values: ca.SX | None = None, grads: ca.SX | None = None, subsamples: int = 1,
-                 name: str = "rollout", params: ca.SX | None = None, param_values=None) -> None:
+                 name: str = "rollout", params: ca.SX | None = None, param_values=None,
+                 value_bound=None) -> None:
         if not (dt > 0 and math.isfinite(dt)):
             raise ConfigurationError(f"rollout {name!r}: dt must be positive and finite, got {dt}")
         if int(n_steps) < 2:
@@ -252,6 +267,29 @@ class Rollout:
         self.sstep_fn = ca.Function(
             f"{name}_sstep", [x, S, f, AS, pp], [ca.densify(e) for e in (xn, Sn, fn, ASn)],
             ["x", "S", "f", "AS", "p"], ["x_next", "S_next", "f_next", "AS_next"], {"cse": True})
+        self.bstep_fn = self.hsub_fn = None
+        if value_bound is not None:
+            if self.n_values < 1:
+                raise ConfigurationError(f"rollout {name!r}: a value bound needs a recorded value")
+            # the Hermite interpolant of the step is the cubic Bezier curve with these control points; it lies
+            # in their convex hull, so in the componentwise box of the four
+            # (selects rather than fmin / fmax, which are libm calls in the generated C)
+            P1, P2 = x + (h / 3.0) * f, xn - (h / 3.0) * fn
+            lo = _select_min(_select_min(x, P1), _select_min(P2, xn))
+            hi = _select_max(_select_max(x, P1), _select_max(P2, xn))
+            bound = ca.SX(value_bound(lo, hi))
+            if bound.numel() != 1:
+                raise ConfigurationError(f"rollout {name!r}: the value bound must be scalar, got {bound.shape}")
+            rest = [v[1:] for v in vxs]
+            self.bstep_fn = ca.Function(
+                f"{name}_bstep", [x, f, pp],
+                [ca.densify(e) for e in (xn, fn, ca.horzcat(*xs), ca.horzcat(*rest), vxs[-1][0], bound)],
+                ["x", "f", "p"], ["x_next", "f_next", "X_sub", "E_sub", "h_node", "bound"], {"cse": True})
+            Xs = ca.SX.sym("X", n, max(self.M - 1, 1))
+            hs = [vfun_p(Xs[:, j], pp)[0] for j in range(self.M - 1)]
+            self.hsub_fn = ca.Function(f"{name}_hsub", [Xs, pp], [ca.densify(ca.horzcat(*hs)) if hs
+                                                                  else ca.SX.zeros(1, 1)],
+                                       ["X", "p"], ["h_sub"], {"cse": True})
         self._traj = None
 
     @property

@@ -102,6 +102,39 @@ class Terrain:
     def __call__(self, x1):
         return self.expr(np.asarray(x1, float))
 
+    def upper(self, lo, hi):
+        """An upper bound of ``y_T`` over ``lo <= x1 <= hi`` [m] (casadi SX; no exp, see below).
+
+        Each hump ``a sech((x1 - c) / c_h)`` decreases with the distance ``d`` of ``x1`` to its centre
+        ``c = d_h -+ b_h``, and ``cosh t >= 1 + t^2 / 2``, so over the interval it is at most
+        ``max(a_h, 0) / (1 + t^2 / 2)``, ``t = d / |c_h|`` with ``d`` the interval's distance to ``c``.
+        The building term is even about ``d_b`` and decreases with the distance ``d`` to it (for
+        ``b_b >= 0``), so it is at most its value at the interval's nearest point,
+        ``a_b [tanh((b_b + d) / c_b) + tanh(v)] <= a_b (1 + tanh v)``, ``v = (b_b - d) / |c_b|``, and for
+        ``v < 0``, ``1 + tanh v = 2 / (1 + e^{2|v|}) <= 1 / (1 + |v| + v^2)`` (``e^y >= 1 + y + y^2 / 2``);
+        for ``a_b < 0`` or ``b_b < 0`` the bound is ``2 |a_b|``.  A zero width gives NaN (no bound).
+        """
+        T = {k: ca.SX(getattr(self, k)) for k in ("a_h", "b_h", "c_h", "d_h", "a_b", "b_b", "c_b", "d_b")}
+
+        def pos(z):  # max(z, 0) as a select (fmax is a libm call in the generated C)
+            return ca.if_else(z > 0.0, z, 0.0)
+
+        def dist(c):
+            return pos(ca.if_else(lo - c >= c - hi, lo - c, c - hi))
+
+        ah = pos(T["a_h"])
+        yh = 0.0
+        for c in (T["d_h"] - T["b_h"], T["d_h"] + T["b_h"]):
+            t = dist(c) / ca.fabs(T["c_h"])
+            yh = yh + ah / (1.0 + 0.5 * t * t)
+        a_b, b_b = T["a_b"], T["b_b"]
+        v = (b_b - dist(T["d_b"])) / ca.fabs(T["c_b"])
+        yb = ca.if_else(v >= 0.0, 2.0 * a_b, a_b / (1.0 + ca.fabs(v) + v * v))
+        yb = ca.if_else(ca.logic_and(a_b >= 0.0, b_b >= 0.0), yb, 2.0 * ca.fabs(a_b))
+        # a zero width makes the terrain itself NaN; say so in the bound too (NaN: nothing skipped)
+        bad = ca.logic_or(T["c_h"] == 0.0, T["c_b"] == 0.0)
+        return ca.if_else(bad, np.nan, yh + yb)
+
 
 @dataclass(frozen=True)
 class EscapeParameters:
@@ -186,9 +219,12 @@ def uam_pbcbf(*, terrain: Terrain = Terrain(), params: EscapeParameters = Escape
         terrain = type(terrain)(**syms)
     h = x[1] - terrain.expr(x[0])
     u0, event = uam_escape(x, f0, G, consts, params)
+    # h = y - y_T(x) >= lo_y - sup y_T over the box: lets the C engine skip the dense samples of the steps that
+    # stay clear above the minimum so far (the same outputs)
     return PBCBF(x, f0, G, h, u0, event, u_min=[0.0, -ubar], u_max=[2.0 * ubar, ubar], alpha=params.alpha_c,
                  dt=dt, horizon=horizon, subsamples=subsamples, weight=weight, state_names=model.state_names,
-                 input_names=model.input_names, compiled=compiled, name=name, params=table)
+                 input_names=model.input_names, compiled=compiled, name=name, params=table,
+                 h_lower=lambda lo, hi: lo[1] - terrain.upper(lo[0], hi[0]))
 
 
 def uam_hocbf(*, terrain: Terrain = Terrain(), alpha1: float = 1.0, alpha2: float = 1.0, weight=(1.0, 1.0),

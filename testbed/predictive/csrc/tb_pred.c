@@ -148,6 +148,12 @@ plain:
 
 #define TB_NS (TB_N * TB_M + 1)
 static double tbp_h[TB_NS], tbp_ev[TB_NS], tbp_g[TB_NS * TB_NQ];
+/* safety margin of the skip test, relative to 1 + |h|: far above the roundoff of h and of the bound */
+#define TB_HMARGIN 1e-9
+static int tbp_nskip;
+
+/* steps of the last prediction whose inner samples of h were skipped (tests, benchmarks) */
+TB_EXPORT int tbp_skipped_steps(void) { return tbp_nskip; }
 
 typedef struct {
     int kmin, kend, kc, closed, stop;
@@ -205,7 +211,33 @@ TB_EXPORT int tbp_filter_step(double* io) {
     /* pass 1: the path and its samples, no sensitivities (the reduction needs the values at every sample) */
     memcpy(x, x0, sizeof(x));
     memcpy(f, f0, sizeof(f));
+    tbp_nskip = 0;
     for (k = 0; k < TB_N && !stop; ++k) {
+#if TB_HBOUND
+        /* h at the step's inner samples only if the step's box bound leaves room for a new minimum: a skipped
+         * sample is above the minimum so far (so above the final one, never a tie), its h stays NaN (never
+         * a minimum in tbp_visit) and pass 2 fills it if the refinement reads it */
+        double esub[(TB_NV > 1 ? TB_NV - 1 : 1) * TB_M], hnode, bound, hsub[TB_M > 1 ? TB_M - 1 : 1], hbest;
+        int skip;
+        arg[0] = x; arg[1] = f; arg[2] = io + TB_PAR;
+        res[0] = xn; res[1] = fn; res[2] = Xsub; res[3] = esub; res[4] = &hnode; res[5] = &bound;
+        tbp_bstep(arg, res, iw, w, 0);
+        hbest = tbp_h[tr.kmin];
+        skip = bound - TB_HMARGIN * (1.0 + fabs(hbest)) > hbest;
+        if (skip) {
+            ++tbp_nskip;
+        } else {
+            arg[0] = Xsub; arg[1] = io + TB_PAR; res[0] = hsub;
+            tbp_hsub(arg, res, iw, w, 0);
+        }
+        for (j = 0; j < TB_M; ++j) {
+            i = k * TB_M + j + 1;
+            tbp_h[i] = j == TB_M - 1 ? hnode : (skip ? NAN : hsub[j]);
+            tbp_ev[i] = TB_NV > 1 ? esub[j * (TB_NV - 1)] : 1.0;
+            nsamp = i + 1;
+            if (tbp_visit(&tr, i, Xsub + j * TB_NX)) { stop = 1; break; }
+        }
+#else
         arg[0] = x; arg[1] = f; arg[2] = io + TB_PAR;
         res[0] = xn; res[1] = fn; res[2] = Xsub; res[3] = Vsub;
         tbp_xstep(arg, res, iw, w, 0);
@@ -216,6 +248,7 @@ TB_EXPORT int tbp_filter_step(double* io) {
             nsamp = i + 1;
             if (tbp_visit(&tr, i, Xsub + j * TB_NX)) { stop = 1; break; }
         }
+#endif
         memcpy(x, xn, sizeof(x));
         memcpy(f, fn, sizeof(f));
     }
@@ -248,6 +281,9 @@ TB_EXPORT int tbp_filter_step(double* io) {
             } else {
                 res[4] = Xsub; res[5] = Vsub; res[6] = tbp_g + (k * TB_M + 1) * TB_NQ;
                 tbp_step(arg, res, iw, w, 0);
+#if TB_HBOUND
+                for (j = 0; j < TB_M; ++j) tbp_h[k * TB_M + j + 1] = Vsub[j * TB_NV]; /* skipped samples */
+#endif
             }
             memcpy(x, xn, sizeof(x));
             memcpy(S, Sn, sizeof(S));
