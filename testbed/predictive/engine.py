@@ -33,7 +33,15 @@ start only as far as the samples whose gradients the reduction reads (the
 refined minimum and its neighbours; for the predictive CBF also the first
 crossing).  Most of an escape path lies after its critical state, so the
 second pass covers a fraction of it; the path of the second pass is the
-first's to the last bit (the same expressions).
+first's to the last bit (the same expressions).  A PB-CBF given a lower
+bound of ``h`` over a box (``h_lower``, :class:`~testbed.predictive.pbcbf.PBCBF`)
+also skips, in the first pass, the dense samples of ``h`` in the steps
+whose box (the hull of the step's Bezier control points) lies above the
+minimum so far by more than a margin of ``1e-9 (1 + |h|)``: such samples
+cannot be the minimum, and the second pass evaluates them where the
+refinement reads them, so every output is the same as with all samples
+evaluated (``TB_HBOUND`` 0 in the C source gives that variant; a test
+compares the two bit for bit).
 
 Output layout of a step (names in :attr:`PredictiveEngine.output_names`):
 ``u..., <u>_nom..., status, policy, h, <H>, t_crit, t_end, flag, row_b,

@@ -61,7 +61,10 @@ escape event function is ``<= 0`` (approximate escape set, eq. 29) or the
 horizon ``T_max`` ends (then ``flag = 0`` is reported: Assumption 1 was not
 verified within the horizon); the minimum over the nodes is refined by a
 parabola (so ``h_P`` and the critical time vary continuously); ``alpha`` is
-linear, ``alpha(z) = alpha_c z`` (Section 4.2).
+linear, ``alpha(z) = alpha_c z`` (Section 4.2).  The C engine evaluates
+the same samples and the same reduction; with ``h_lower`` it does not
+evaluate the dense samples of the steps that provably stay above the
+minimum so far (:mod:`testbed.predictive.engine`), which changes no output.
 """
 
 from __future__ import annotations

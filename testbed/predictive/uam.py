@@ -51,6 +51,11 @@ same functions to a few roundoffs, derivatives included), because the
 prediction evaluates them thousands of times per filter step; the numpy
 terrain keeps libm's.
 
+The C engine's skip of dense samples uses :meth:`Terrain.upper`, an
+exp-free upper bound of ``y_T`` over an interval (proved in its docstring):
+on the closed-loop run of ``campaigns/uam_terrain.toml`` it spares the inner
+samples of 93 % of the prediction steps.
+
 Comparison: :func:`uam_hocbf` builds the high-order CBF (relative degree 2
 in ``u1``; Xiao-Cassandras-Belta survey eqs. 6, 8) of the same ``h`` with
 the same input box, with the filter helper's :class:`~testbed.filters.SafetyFilter`.
