@@ -283,12 +283,12 @@ class Rollout:
             rest = [v[1:] for v in vxs]
             self.bstep_fn = ca.Function(
                 f"{name}_bstep", [x, f, pp],
-                [ca.densify(e) for e in (xn, fn, ca.horzcat(*xs), ca.horzcat(*rest), vxs[-1][0], bound)],
-                ["x", "f", "p"], ["x_next", "f_next", "X_sub", "E_sub", "h_node", "bound"], {"cse": True})
-            Xs = ca.SX.sym("X", n, max(self.M - 1, 1))
-            hs = [vfun_p(Xs[:, j], pp)[0] for j in range(self.M - 1)]
-            self.hsub_fn = ca.Function(f"{name}_hsub", [Xs, pp], [ca.densify(ca.horzcat(*hs)) if hs
-                                                                  else ca.SX.zeros(1, 1)],
+                [ca.densify(e) for e in (xn, fn, ca.horzcat(*xs), ca.horzcat(*rest), bound)],
+                ["x", "f", "p"], ["x_next", "f_next", "X_sub", "E_sub", "bound"], {"cse": True})
+            # h at the samples the step's bound does not clear (the node included), from the sampled states
+            Xs = ca.SX.sym("X", n, self.M)
+            self.hsub_fn = ca.Function(f"{name}_hsub", [Xs, pp],
+                                       [ca.densify(ca.horzcat(*[vfun_p(Xs[:, j], pp)[0] for j in range(self.M)]))],
                                        ["X", "p"], ["h_sub"], {"cse": True})
         self._traj = None
 

@@ -214,13 +214,13 @@ TB_EXPORT int tbp_filter_step(double* io) {
     tbp_nskip = 0;
     for (k = 0; k < TB_N && !stop; ++k) {
 #if TB_HBOUND
-        /* h at the step's inner samples only if the step's box bound leaves room for a new minimum: a skipped
+        /* h at the step's samples only if the step's box bound leaves room for a new minimum: a skipped
          * sample is above the minimum so far (so above the final one, never a tie), its h stays NaN (never
          * a minimum in tbp_visit) and pass 2 fills it if the refinement reads it */
-        double esub[(TB_NV > 1 ? TB_NV - 1 : 1) * TB_M], hnode, bound, hsub[TB_M > 1 ? TB_M - 1 : 1], hbest;
+        double esub[(TB_NV > 1 ? TB_NV - 1 : 1) * TB_M], bound, hsub[TB_M], hbest;
         int skip;
         arg[0] = x; arg[1] = f; arg[2] = io + TB_PAR;
-        res[0] = xn; res[1] = fn; res[2] = Xsub; res[3] = esub; res[4] = &hnode; res[5] = &bound;
+        res[0] = xn; res[1] = fn; res[2] = Xsub; res[3] = esub; res[4] = &bound;
         tbp_bstep(arg, res, iw, w, 0);
         hbest = tbp_h[tr.kmin];
         skip = bound - TB_HMARGIN * (1.0 + fabs(hbest)) > hbest;
@@ -232,7 +232,7 @@ TB_EXPORT int tbp_filter_step(double* io) {
         }
         for (j = 0; j < TB_M; ++j) {
             i = k * TB_M + j + 1;
-            tbp_h[i] = j == TB_M - 1 ? hnode : (skip ? NAN : hsub[j]);
+            tbp_h[i] = skip ? NAN : hsub[j];
             tbp_ev[i] = TB_NV > 1 ? esub[j * (TB_NV - 1)] : 1.0;
             nsamp = i + 1;
             if (tbp_visit(&tr, i, Xsub + j * TB_NX)) { stop = 1; break; }
