@@ -8,6 +8,9 @@
  *                    and grad h . S per step)
  *   tbp_xstep(x, f, p) -> (x+, f+, X_sub, V_sub)        (the same step without sensitivities: pass 1)
  *   tbp_sstep(x, S, f, AS, p) -> (x+, S+, f+, AS+)      (the same step without samples: pass 2)
+ * and with TB_HBOUND 1 (a PB-CBF given a lower bound of h over a box) instead of tbp_xstep in pass 1
+ *   tbp_bstep(x, f, p) -> (x+, f+, X_sub, E_sub (events, (NV - 1) x M), bound of h over the step's box)
+ *   tbp_hsub(X_sub, p) -> h at the M samples              (called only when the bound does not clear the step)
  * (p: the TB_NPAR parameters of the prediction at io[TB_PAR], a terrain table)
  * and the #defines TB_* (sizes, mode, gains) and the arrays tb_w, tb_lo, tb_hi (TB_EXPORT comes from the
  * C-form preamble of testbed.native.cform: visible in-process, hidden in an FMU).
