@@ -45,12 +45,24 @@ def _selector(z):
 
 
 def tanh(z):
-    """``tanh(z)`` from one ``exp`` (casadi expression; see the module docstring)."""
+    """``tanh(z)`` from one ``exp`` (casadi expression; see the module docstring).
+
+    Parameters
+    ----------
+    z : casadi.SX or float
+        The argument.
+    """
     return tanh_sech2(z)[0]
 
 
 def tanh_sech2(z):
-    """``(tanh z, sech(z)^2)`` from one shared ``exp(-2 |z|)`` (casadi expressions)."""
+    """``(tanh z, sech(z)^2)`` from one shared ``exp(-2 |z|)`` (casadi expressions).
+
+    Parameters
+    ----------
+    z : casadi.SX or float
+        The argument.
+    """
     s = _selector(z)
     e = ca.exp(-2.0 * (s * z))
     d = 1.0 + e
@@ -58,6 +70,12 @@ def tanh_sech2(z):
 
 
 def sech(z):
-    """``sech(z) = 1 / cosh(z)`` from one ``exp(-|z|)`` (casadi expression)."""
+    """``sech(z) = 1 / cosh(z)`` from one ``exp(-|z|)`` (casadi expression).
+
+    Parameters
+    ----------
+    z : casadi.SX or float
+        The argument.
+    """
     e = ca.exp(-(_selector(z) * z))
     return 2.0 * e / (1.0 + e * e)

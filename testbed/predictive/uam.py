@@ -118,6 +118,11 @@ class Terrain:
         ``a_b [tanh((b_b + d) / c_b) + tanh(v)] <= a_b (1 + tanh v)``, ``v = (b_b - d) / |c_b|``, and for
         ``v < 0``, ``1 + tanh v = 2 / (1 + e^{2|v|}) <= 1 / (1 + |v| + v^2)`` (``e^y >= 1 + y + y^2 / 2``);
         for ``a_b < 0`` or ``b_b < 0`` the bound is ``2 |a_b|``.  A zero width gives NaN (no bound).
+
+        Parameters
+        ----------
+        lo, hi : casadi.SX or float
+            The interval of ``x1`` [m].
         """
         T = {k: ca.SX(getattr(self, k)) for k in ("a_h", "b_h", "c_h", "d_h", "a_b", "b_b", "c_b", "d_b")}
 
