@@ -5,7 +5,7 @@ terrain at five samples per step, several hundred steps per filter step; in
 the generated C, libm's ``tanh`` (an ``expm1``, a division and range
 branches) costs about three times an ``exp``, and ``cosh``/``sinh`` of the same
 argument are separate calls.  These forms evaluate the same functions from
-one exponential of a non-positive argument, so nothing overflows:
+one exponential of a non-positive argument, so nothing overflows::
 
     e = exp(-2 |z|),   tanh z = s (1 - e) / (1 + e),   sech^2 z = 4 e / (1 + e)^2,
     e1 = exp(-|z|),    sech z = 2 e1 / (1 + e1^2),
