@@ -88,7 +88,7 @@ def test_c_step_equals_python_reference_fence_and_traffic():
     for u in _states(rng, 30, h=(1000.0, 8000.0)):
         for _ in range(2):
             v = _states(rng, 1, h=(1000.0, 8000.0))[0][:9]
-            u = u + v + [rng.uniform(0.0, 0.5)]
+            u = u + v + [rng.uniform(0.0, 0.5), float(rng.integers(-1, 2))]  # age, intent
         ins.append(u)
     _compare(cfg, ins)
     _compare(RTAConfig(orbits, n_traffic=2, radius_ft=2000.0, cooperative=False, horizon=6.0), ins)

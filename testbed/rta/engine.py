@@ -16,9 +16,15 @@ and in the generated C, ``csrc/tb_rta.c``):
    floor`` from the elevation grid (:class:`~testbed.rta.terrain.ElevationGrid`),
    the composed geofence barrier (:class:`~testbed.rta.fence.Fence`) and the
    separation from every other aircraft ``|r_j(tau)| - D`` (their states are
-   inputs; a cooperative aircraft is predicted flying its own backup, a
-   non-cooperative one straight on, both from its state extrapolated over the
-   age of the data); with ``orbit`` the fence term also checks the steady
+   inputs; a cooperative aircraft is predicted flying the backup it
+   broadcasts as its intent, ``t<j>_intent``, the index of the backup its own
+   filter flies, or straight on while its filter is inactive (intent -1); a
+   non-cooperative one always straight on; both from its state extrapolated
+   over the age of the data), or with ``barrier = "ttc"`` the time-to-collision form
+   ``|r_j| - D - T_c max(0, -r_j . r_j' / |r_j|)`` (the time the closing speed
+   needs to eat the separation kept at least ``T_c``; the relative velocity is
+   that of the predicted segment, so at the present state the term is the
+   distance; :mod:`testbed.rta.traffic`); with ``orbit`` the fence term also checks the steady
    turn the backup ends in (its circle, :class:`~testbed.rta.fence.Fence`);
    ``h_b = min_tau m(x_b(tau))`` is the prediction-based barrier of the
    backup (Mesbah et al.'s ``h_P`` with the escape set replaced by the
@@ -52,7 +58,7 @@ Assumptions under which ``h >= 0`` is kept: the design model predicts the
 aircraft (the campaigns measure how well: the margins ``h_full`` and the
 floors absorb its error), the escape can be blended in before ``h`` reaches
 ``h_full`` (the shaper's limits are part of the prediction), other aircraft
-fly as predicted (cooperative: their own backups), and the horizon covers the
+fly as predicted (cooperative: the backups they broadcast, or straight on), and the horizon covers the
 threat (terrain ahead, the encounter).  None is guaranteed on JSBSim; every
 campaign measures the result.
 """
@@ -78,9 +84,11 @@ STATE_INPUTS = (("lat", "deg", "position/lat-geod-deg"), ("lon", "deg", "positio
                 ("gamma", "rad", "flight-path/gamma-rad"), ("chi", "rad", "flight-path/psi-gt-rad"),
                 ("phi", "rad", "attitude/phi-rad"), ("nz", "", "accelerations/Nz"),
                 ("p", "rad/s", "velocities/p-rad_sec"))
-#: per other aircraft: its state (as :data:`STATE_INPUTS`) and the age of the data [s]
-TRAFFIC_FIELDS = tuple(s for s, _, _ in STATE_INPUTS) + ("age",)
-_TRAFFIC_UNITS = tuple(u for _, u, _ in STATE_INPUTS) + ("s",)
+#: per other aircraft: its state (as :data:`STATE_INPUTS`), the age of the data [s] and its intent (the index of
+#: the backup its own filter flies, -1 while that filter is inactive or absent)
+TRAFFIC_FIELDS = tuple(s for s, _, _ in STATE_INPUTS) + ("age", "intent")
+_TRAFFIC_UNITS = tuple(u for _, u, _ in STATE_INPUTS) + ("s", "")
+_NTF = len(TRAFFIC_FIELDS)
 #: internal state slots of the step (after inputs, outputs and parameters in the C buffer)
 _STATE = ("c_n", "v_n", "c_p", "v_p", "lock", "status", "episodes", "un_prev", "up_prev", "has_prev")
 
@@ -110,7 +118,11 @@ class RTAConfig:
     radius_ft : float
         Separation kept from each of them [ft].
     cooperative : bool
-        Predict the others flying backup ``traffic_backup`` (True) or straight on (False).
+        Predict the others flying the backup of their intent, straight on without one (True), or always straight
+        on (False).
+    barrier : {"distance", "ttc"}
+        Separation term: the distance ``|r| - D``, or the time-to-collision form with ``ttc_s`` [s] (module
+        docstring).
     h_on, h_full : float
         Blending ramp [ft]: the filter acts below ``h_on`` and applies the escape alone below ``h_full``.
     switch_margin : float
@@ -138,7 +150,8 @@ class RTAConfig:
     n_traffic: int = 0
     radius_ft: float = 0.0
     cooperative: bool = True
-    traffic_backup: int = 0
+    barrier: str = "distance"
+    ttc_s: float = 0.0
     h_on: float = 150.0
     h_full: float = 30.0
     switch_margin: float = 100.0
@@ -164,9 +177,9 @@ class RTAConfig:
             raise ConfigurationError(f"RTA filter {self.name!r}: no safety term (terrain, fence or traffic)")
         if self.n_traffic < 0 or (self.n_traffic and not self.radius_ft > 0):
             raise ConfigurationError(f"RTA filter {self.name!r}: traffic needs n_traffic >= 0 and radius_ft > 0")
-        if not 0 <= self.traffic_backup < len(self.backups):
-            raise ConfigurationError(f"RTA filter {self.name!r}: traffic_backup {self.traffic_backup} is not a "
-                                     f"backup index (0..{len(self.backups) - 1})")
+        if self.barrier not in ("distance", "ttc") or (self.barrier == "ttc") != (self.ttc_s > 0):
+            raise ConfigurationError(f"RTA filter {self.name!r}: barrier must be 'distance' (ttc_s = 0) or 'ttc' "
+                                     f"(ttc_s > 0), got {self.barrier!r} with ttc_s = {self.ttc_s}")
         if not self.h_on > self.h_full:
             raise ConfigurationError(f"RTA filter {self.name!r}: h_on {self.h_on} must exceed h_full {self.h_full}")
         if not (self.step > 0 and self.kappa > 0 and self.switch_margin >= 0):
@@ -197,8 +210,10 @@ class _Terms:
     def __init__(self, cfg: RTAConfig) -> None:
         self.cfg = cfg
 
-    def value(self, n: float, e: float, h: float, qs) -> float:
-        """Margin [ft] at north ``n``, east ``e`` [m], altitude ``h`` [ft]; ``qs``: the other aircraft there."""
+    def value(self, n: float, e: float, h: float, qs, ws=None) -> float:
+        """Margin [ft] at north ``n``, east ``e`` [m], altitude ``h`` [ft]; ``qs``: the other aircraft there;
+        ``ws``: their displacements relative to this aircraft over the prediction step (north, east [m], up [ft];
+        the time-to-collision barrier)."""
         cfg = self.cfg
         terms = []
         if cfg.terrain is not None:
@@ -207,9 +222,16 @@ class _Terms:
             terms.append(cfg.fence.margin(n, e, h))
         if cfg.n_traffic:
             seps = []
-            for q in qs:
+            for i, q in enumerate(qs):
                 dn, de, dh = (n - q[0]) / FT, (e - q[1]) / FT, h - q[2]
-                seps.append(math.sqrt(dn * dn + de * de + dh * dh) - cfg.radius_ft)
+                d = math.sqrt(dn * dn + de * de + dh * dh)
+                sep = d - cfg.radius_ft
+                if ws is not None and d > 1e-9:
+                    w = ws[i]
+                    closing = -((dn * (w[0] / FT) + de * (w[1] / FT) + dh * w[2]) / cfg.dt) / d
+                    if closing > 0.0:
+                        sep -= cfg.ttc_s * closing
+                seps.append(sep)
             terms.append(smooth_min(seps, cfg.kappa))
         return terms[0] if len(terms) == 1 else smooth_min(terms, cfg.kappa)
 
@@ -280,7 +302,7 @@ class RTAFilter:
         n = cfg.n_steps
         paths = []
         for j in range(cfg.n_traffic):
-            off = 11 + 10 * j
+            off = 11 + _NTF * j
             x = self._state_of(u, off)
             age = max(0.0, float(u[off + 9]))
             # extrapolate over the age of the data: straight on at the present turn rate
@@ -295,9 +317,10 @@ class RTAFilter:
                     x[2] += hh * x[3] * math.sin(x[4])
                     x[5] += hh * chid
             path = [(x[0], x[1], x[2])]
-            if cfg.cooperative:
+            intent = int(u[off + 10]) if cfg.cooperative and 0.0 <= u[off + 10] < len(self._rows) else -1
+            if intent >= 0:
                 s = [x[7], 0.0, float(u[off + 8]), 0.0]
-                row, h0 = self._rows[cfg.traffic_backup], x[2]
+                row, h0 = self._rows[intent], x[2]
                 for _ in range(n):
                     x, s = rk4(x, s, row, h0, m, sh, cfg.dt)
                     path.append((x[0], x[1], x[2]))
@@ -316,9 +339,15 @@ class RTAFilter:
         x, s = list(x0), list(s0)
         hmin = self._terms.value(x[0], x[1], x[2], [p[0] for p in paths])
         tmin = 0.0
+        ttc = cfg.barrier == "ttc"
+        ws = None
         for k in range(1, cfg.n_steps + 1):
             xp = x
             x, s = rk4(x, s, row, h0, m, sh, cfg.dt)
+            if ttc:
+                on, oe, oh = x[0] - xp[0], x[1] - xp[1], x[2] - xp[2]
+                ws = [(on - (p[k][0] - p[k - 1][0]), oe - (p[k][1] - p[k - 1][1]), oh - (p[k][2] - p[k - 1][2]))
+                      for p in paths]
             for j in range(1, M + 1):
                 # positions between the nodes on straight segments: the terrain and the fence are sampled at
                 # dt / M (a steep wall changes by hundreds of feet over one node step)
@@ -326,7 +355,7 @@ class RTAFilter:
                 qs = [(p[k - 1][0] + f * (p[k][0] - p[k - 1][0]), p[k - 1][1] + f * (p[k][1] - p[k - 1][1]),
                        p[k - 1][2] + f * (p[k][2] - p[k - 1][2])) for p in paths]
                 v = self._terms.value(xp[0] + f * (x[0] - xp[0]), xp[1] + f * (x[1] - xp[1]),
-                                      xp[2] + f * (x[2] - xp[2]), qs)
+                                      xp[2] + f * (x[2] - xp[2]), qs, ws)
                 if v < hmin:
                     hmin, tmin = v, (k - 1 + f) * cfg.dt
         if cfg.orbit and cfg.fence is not None and abs(x[6]) > math.radians(5.0):
@@ -396,11 +425,11 @@ class RTAFilter:
         d = {"NB": len(cfg.backups), "NT": cfg.n_traffic, "N": cfg.n_steps, "SUB": cfg.subsamples, "NIN": self.n_in,
              "NOUT": self.n_out,
              "TERRAIN": int(cfg.terrain is not None), "FENCE": int(cfg.fence is not None), "ORBIT": int(cfg.orbit),
-             "COOP": int(cfg.cooperative), "TBK": cfg.traffic_backup}
-        f = {"DT": cfg.dt, "STEP": cfg.step, "FLOOR": cfg.floor_ft, "RADIUS": cfg.radius_ft, "HON": cfg.h_on,
-             "HFULL": cfg.h_full, "SWITCH": cfg.switch_margin, "KAPPA": cfg.kappa, "SNAPN": cfg.snap[0],
-             "SNAPP": cfg.snap[1], "LAT0": lat0, "LON0": lon0, "KN": kn, "KE": ke, "TAUN": m.tau_n,
-             "KI": m.k_i, "NMIN": m.n_min, "NMAX": m.n_max, "PMAX": m.p_max, "KC": sh.k_c,
+             "COOP": int(cfg.cooperative), "NTF": _NTF, "TTC": int(cfg.barrier == "ttc")}
+        f = {"DT": cfg.dt, "STEP": cfg.step, "FLOOR": cfg.floor_ft, "RADIUS": cfg.radius_ft, "TTCS": cfg.ttc_s,
+             "HON": cfg.h_on, "HFULL": cfg.h_full, "SWITCH": cfg.switch_margin, "KAPPA": cfg.kappa,
+             "SNAPN": cfg.snap[0], "SNAPP": cfg.snap[1], "LAT0": lat0, "LON0": lon0, "KN": kn, "KE": ke,
+             "TAUN": m.tau_n, "KI": m.k_i, "NMIN": m.n_min, "NMAX": m.n_max, "PMAX": m.p_max, "KC": sh.k_c,
              "KV": sh.k_v, "NRATE": sh.n_rate, "PRATE": sh.p_rate}
         lines = ["/* generated by testbed.rta.engine; do not edit */\n", TB_EXPORT_PREAMBLE]
         lines += [f"#define TBR_{k} {int(v)}\n" for k, v in d.items()]

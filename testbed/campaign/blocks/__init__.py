@@ -20,6 +20,7 @@ from testbed.campaign.blocks import (  # noqa: F401 - importing a family registe
     rta,
     signals,
     ssp,
+    traffic,
 )
 from testbed.campaign.blocks.base import BlockConfigBase, BuildContext, register, registered_kinds
 

@@ -8,7 +8,7 @@
  *
  * Buffer io: [inputs (TBR_NIN) | outputs (TBR_NOUT) | state (TBR_NST) | state after this step (TBR_NST) | h].
  * Inputs: lat, lon, h, V, gamma, chi, phi, nz, p, n_cmd_nom, p_cmd_nom, then per other aircraft
- * lat, lon, h, V, gamma, chi, phi, nz, p, age.  State: c_n, v_n, c_p, v_p (the shaped command and its rate),
+ * lat, lon, h, V, gamma, chi, phi, nz, p, age, intent (TBR_NTF numbers).  State: c_n, v_n, c_p, v_p (the shaped command and its rate),
  * lock, status, episodes,
  * un_prev, up_prev, has_prev.  tbx_eval computes the outputs and the next state; tbx_advance commits it.
  */
@@ -174,8 +174,9 @@ static void tbr_state_of(const double* u, double* x) {
     if (x[3] < 100.0) x[3] = 100.0;
 }
 
-/* safety margin [ft] at position (n, e, h); the other aircraft between their nodes k-1 and k at fraction f */
-static double tbr_value(double n, double e, double h, int k, double f) {
+/* safety margin [ft] at position (n, e, h); the other aircraft between their nodes k-1 and k at fraction f;
+ * (on, oe, oh): this aircraft's displacement over the segment (the time-to-collision barrier) */
+static double tbr_value(double n, double e, double h, int k, double f, double on, double oe, double oh) {
     double terms[3];
     int nt = 0;
 #if TBR_TERRAIN
@@ -193,13 +194,24 @@ static double tbr_value(double n, double e, double h, int k, double f) {
             const double* b = tbr_path[j][k];
             double qn = a[0] + f * (b[0] - a[0]), qe = a[1] + f * (b[1] - a[1]), qh = a[2] + f * (b[2] - a[2]);
             double dn = (n - qn) / TBR_FT, de = (e - qe) / TBR_FT, dh = h - qh;
-            seps[j] = sqrt(dn * dn + de * de + dh * dh) - TBR_RADIUS;
+            double d = sqrt(dn * dn + de * de + dh * dh);
+            seps[j] = d - TBR_RADIUS;
+#if TBR_TTC
+            if (k > 0 && d > 1e-9) {
+                double wn = on - (b[0] - a[0]), we = oe - (b[1] - a[1]), wh = oh - (b[2] - a[2]);
+                double closing = -((dn * (wn / TBR_FT) + de * (we / TBR_FT) + dh * wh) / TBR_DT) / d;
+                if (closing > 0.0) seps[j] -= TBR_TTCS * closing;
+            }
+#endif
         }
         terms[nt++] = tbr_smin(seps, TBR_NT, TBR_KAPPA);
     }
 #endif
     (void)k;
     (void)f;
+    (void)on;
+    (void)oe;
+    (void)oh;
     return nt == 1 ? terms[0] : tbr_smin(terms, nt, TBR_KAPPA);
 }
 
@@ -207,7 +219,8 @@ static double tbr_value(double n, double e, double h, int k, double f) {
 static void tbr_traffic(const double* io) {
     int j, k;
     for (j = 0; j < TBR_NT; ++j) {
-        const double* u = io + 11 + 10 * j;
+        const double* u = io + 11 + TBR_NTF * j;
+        int intent = (TBR_COOP && u[10] >= 0.0 && u[10] < TBR_NB) ? (int)u[10] : -1;
         double x[TBR_NX], age = u[9] > 0.0 ? u[9] : 0.0;
         int k_age = (int)ceil(age / 0.1 - 1e-9);
         tbr_state_of(u, x);
@@ -223,18 +236,15 @@ static void tbr_traffic(const double* io) {
             }
         }
         tbr_path[j][0][0] = x[0]; tbr_path[j][0][1] = x[1]; tbr_path[j][0][2] = x[2];
-#if TBR_COOP
-        {
+        if (intent >= 0) {
             double s[4], h0 = x[2];
-            const double* row = tbr_backups + TBR_NBF * TBR_TBK;
+            const double* row = tbr_backups + TBR_NBF * intent;
             s[0] = x[7]; s[1] = 0.0; s[2] = u[8]; s[3] = 0.0;
             for (k = 1; k <= TBR_N; ++k) {
                 tbr_rk4(x, s, row, h0, TBR_DT);
                 tbr_path[j][k][0] = x[0]; tbr_path[j][k][1] = x[1]; tbr_path[j][k][2] = x[2];
             }
-        }
-#else
-        {
+        } else {
             double cg = cos(x[4]);
             double vn = TBR_FT * x[3] * cg * cos(x[5]), ve = TBR_FT * x[3] * cg * sin(x[5]), vh = x[3] * sin(x[4]);
             for (k = 1; k <= TBR_N; ++k) {
@@ -242,7 +252,6 @@ static void tbr_traffic(const double* io) {
                 tbr_path[j][k][0] = x[0] + vn * t; tbr_path[j][k][1] = x[1] + ve * t; tbr_path[j][k][2] = x[2] + vh * t;
             }
         }
-#endif
     }
 }
 #endif
@@ -253,13 +262,14 @@ static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_
     int k, j;
     memcpy(x, x0, sizeof(x));
     memcpy(s, s0, sizeof(s));
-    hmin = tbr_value(x[0], x[1], x[2], 0, 0.0);
+    hmin = tbr_value(x[0], x[1], x[2], 0, 0.0, 0.0, 0.0, 0.0);
     for (k = 1; k <= TBR_N; ++k) {
         xp[0] = x[0]; xp[1] = x[1]; xp[2] = x[2];
         tbr_rk4(x, s, row, h0, TBR_DT);
         for (j = 1; j <= TBR_SUB; ++j) {
             double f = (double)j / TBR_SUB;
-            v = tbr_value(xp[0] + f * (x[0] - xp[0]), xp[1] + f * (x[1] - xp[1]), xp[2] + f * (x[2] - xp[2]), k, f);
+            v = tbr_value(xp[0] + f * (x[0] - xp[0]), xp[1] + f * (x[1] - xp[1]), xp[2] + f * (x[2] - xp[2]), k, f,
+                          x[0] - xp[0], x[1] - xp[1], x[2] - xp[2]);
             if (v < hmin) { hmin = v; tmin = (k - 1 + f) * TBR_DT; }
         }
     }
@@ -328,7 +338,7 @@ static void tbr_step(double* io) {
     yp = tbr_sat(yp_raw, -TBR_PMAX, TBR_PMAX);
     clip = fabs(yn - yn_raw) > fabs(yp - yp_raw) ? fabs(yn - yn_raw) : fabs(yp - yp_raw);
     if (status != 0 && st_prev == 0.0) episodes += 1.0;
-    margin = tbr_value(x0[0], x0[1], x0[2], 0, 0.0);
+    margin = tbr_value(x0[0], x0[1], x0[2], 0, 0.0, 0.0, 0.0, 0.0);
     out[0] = yn; out[1] = yp; out[2] = un; out[3] = up; out[4] = (double)status; out[5] = status == 2 ? 3.0 : 0.0;
     out[6] = hb[b]; out[7] = lam; out[8] = (double)b;
     for (i = 0; i < TBR_NB; ++i) out[9 + i] = hb[i];

@@ -1,0 +1,327 @@
+"""Multi-aircraft collision avoidance: the traffic data link, the separation monitor, encounter geometries.
+
+Every aircraft of a collision-avoidance diagram carries its own run-time
+assurance filter (:class:`~testbed.rta.engine.RTAFilter` with ``n_traffic``
+others); it receives the others' states through a shared data link
+(:class:`TrafficLinkBlock`) that samples each aircraft every ``period``
+seconds and delivers the sample ``latency`` seconds later, with its age.  The
+filter extrapolates each received state over its age (straight on at the
+turn rate it had) before it predicts the encounter.
+
+Separation barriers (:class:`~testbed.rta.engine.RTAConfig` ``barrier``),
+evaluated along every predicted escape against every other aircraft's
+predicted path (cooperative: the other flies the backup it broadcasts as its
+intent, the one its own filter flies, or straight on while its filter is
+inactive; non-cooperative: straight on at constant velocity):
+
+* ``"distance"``: ``h_d = |r| - D``, ``r`` the relative position [ft], ``D``
+  the separation radius (the collision-avoidance barrier of Molnar et al.
+  2024, arXiv 2403.02508, on the predicted path instead of the present
+  state: the prediction-based barrier ``h_P`` of the RTA filter);
+* ``"ttc"``: ``h_t = |r| - D - T_c max(0, v_c)``, ``v_c = -r . r' / |r|`` the
+  closing speed [ft/s]: the constraint "the time to collision
+  ``(|r| - D) / v_c`` is at least ``T_c``" written in distance units (the
+  time-headway form of the ACC barriers); it equals ``h_d`` when the aircraft
+  separate and lies below it by ``T_c v_c`` when they close, so it acts
+  earlier on a fast closure and not at all on a slow one.  ``r'`` is the
+  relative displacement of the predicted segment over the prediction step.
+
+Assumptions: the design model predicts each aircraft well enough for the
+blending margins (``h_full``); a cooperative aircraft flies the backup it
+broadcasts (all filters share the backup table) and flies straight on until
+its filter acts; a non-cooperative intruder flies straight on; the link's age
+is known (it is an output).  Two filters that act at the same step choose
+without knowing each other's choice; the next step each sees the other's
+intent and keeps its escape unless another one predicts ``switch_margin``
+more separation.
+None of these holds exactly on JSBSim: ``campaigns/f16_collision.toml``
+measures the separation that results.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+
+import numpy as np
+
+from testbed.core.block import PythonBlock
+from testbed.core.errors import ConfigurationError
+from testbed.rta.engine import STATE_INPUTS, TRAFFIC_FIELDS
+from testbed.rta.terrain import map_constants
+
+__all__ = ["ENCOUNTERS", "SeparationMonitorBlock", "TrafficLinkBlock", "encounter_ics", "lat_lon_of"]
+
+FT = 0.3048
+KT = 1.6878098571  #: ft/s per knot
+_FIELDS = [(s, u) for s, u, _ in STATE_INPUTS]
+
+
+class TrafficLinkBlock(PythonBlock):
+    """A shared traffic data link: each aircraft's state and intent, sampled every ``period`` s, delivered
+    ``latency`` s later.
+
+    Inputs per aircraft ``a`` (``aircraft``): ``<a>_<field>`` for the fields of
+    :data:`~testbed.rta.engine.STATE_INPUTS`, and ``<a>_status``, ``<a>_backup`` (its filter's outputs).  Outputs
+    per aircraft, in the order of :data:`~testbed.rta.engine.TRAFFIC_FIELDS` (the filters' ``t<j>_<field>``): the
+    state of the newest delivered sample, ``<a>_age`` [s] (the time since that sample was taken) and
+    ``<a>_intent`` (the backup its filter flies, -1 while that filter passes its pilot through: ``backup`` if
+    ``status != 0``).  Samples are taken at the communication points ``t >= t0 + m period``; one taken at
+    ``t_s`` is delivered from the first point ``t >= t_s + latency`` on (the latency is rounded up to the
+    communication step; the ``age`` output is the exact figure).  Before the first delivery the outputs are the
+    sample of ``t0`` (the traffic picture at the start is known), with its age.  The states pass with direct
+    feedthrough (with ``latency = 0`` a sample is delivered at once; they are plant outputs, so they close no
+    algebraic loop); the intents, outputs of the filters that read this link, never do: an intent sampled at
+    ``t_s`` is delivered at the first point after ``t_s`` that is at least ``t_s + latency``.
+
+    Parameters
+    ----------
+    name : str
+    aircraft : sequence of str
+        Names of the aircraft (prefixes of the ports), at least 2.
+    period : float
+        Sampling period [s] (> 0).
+    latency : float
+        Delivery delay [s] (>= 0).
+    """
+
+    def __init__(self, name: str, aircraft: Sequence[str], period: float = 0.1, latency: float = 0.1,
+                 step_size: float | None = None) -> None:
+        aircraft = list(aircraft)
+        if len(aircraft) < 2 or len(set(aircraft)) != len(aircraft):
+            raise ConfigurationError(f"traffic link {name!r}: need at least 2 distinct aircraft names, got "
+                                     f"{aircraft}")
+        if not period > 0 or not latency >= 0:
+            raise ConfigurationError(f"traffic link {name!r}: need period > 0 and latency >= 0, got {period}, "
+                                     f"{latency}")
+        nf = len(_FIELDS)
+        ins = [p for a in aircraft for p in [(f"{a}_{f}", u) for f, u in _FIELDS]
+               + [(f"{a}_status", ""), (f"{a}_backup", "")]]
+        outs = [p for a in aircraft for p in [(f"{a}_{f}", u) for f, u in _FIELDS]
+                + [(f"{a}_age", "s"), (f"{a}_intent", "")]]
+        super().__init__(name, ins, outs, feedthrough=True, step_size=step_size)
+        self.aircraft, self.period, self.latency = aircraft, float(period), float(latency)
+        self._nf = nf
+        self._state_in = [i * (nf + 2) + k for i in range(len(aircraft)) for k in range(nf)]
+
+    def output_dependencies(self) -> dict[int, tuple[int, ...]]:
+        nf, deps = self._nf, {}
+        for i in range(len(self.aircraft)):
+            own = tuple(i * (nf + 2) + k for k in range(nf))
+            for k in range(nf + 1):
+                deps[i * (nf + 2) + k] = own
+            deps[i * (nf + 2) + nf + 1] = ()
+        return deps
+
+    def initialize(self, t0: float) -> None:
+        self._t0, self._next_sample = t0, 0
+        self._queue: deque = deque()
+        self._held: tuple[float, list[float]] | None = None
+        self._intents: deque = deque()
+        self._intent = [-1.0] * len(self.aircraft)
+        self._sampled_at: float | None = None
+        self._last: tuple[float, list[float]] | None = None
+
+    def outputs_at(self, t, u):
+        if self._last is not None and self._last[0] == t:
+            return self._last[1]
+        eps = 1e-9 * max(1.0, abs(t))
+        if t + eps >= self._t0 + self._next_sample * self.period:
+            self._queue.append((t, [u[i] for i in self._state_in]))
+            self._sampled_at = t
+            self._next_sample = int(math.floor((t - self._t0) / self.period + 1e-6)) + 1
+        while self._queue and self._queue[0][0] + self.latency <= t + eps:
+            self._held = self._queue.popleft()
+        if self._held is None:
+            self._held = self._queue[0]  # before the first delivery: the picture of t0
+        while self._intents and self._intents[0][0] < t - eps and self._intents[0][0] + self.latency <= t + eps:
+            self._intent = self._intents.popleft()[1]
+        ts, vals = self._held
+        nf, out = self._nf, []
+        for i in range(len(self.aircraft)):
+            out += vals[i * nf: (i + 1) * nf]
+            out += [t - ts, self._intent[i]]
+        self._last = (t, out)
+        return out
+
+    def update(self, t, h, u):
+        if self._sampled_at == t:
+            nf = self._nf
+            self._intents.append((t, [u[i * (nf + 2) + nf + 1] if u[i * (nf + 2) + nf] != 0.0 else -1.0
+                                      for i in range(len(self.aircraft))]))
+
+
+class SeparationMonitorBlock(PythonBlock):
+    """The separation between every pair of aircraft: 3-D and horizontal distances [ft], the least of each.
+
+    Inputs per aircraft ``a``: ``<a>_lat``, ``<a>_lon`` [deg], ``<a>_h`` [ft].  Outputs ``min`` (the least 3-D
+    distance over the pairs), ``horizontal`` (the least horizontal one), ``vertical`` (the altitude difference of
+    the closest 3-D pair) and per pair ``d_<a>_<b>`` [ft].  Positions on the flat-earth map of
+    :mod:`testbed.rta.terrain` (the filters' map).
+
+    Parameters
+    ----------
+    name : str
+    aircraft : sequence of str
+    lat0, lon0 : float
+        Map origin [deg].
+    """
+
+    def __init__(self, name: str, aircraft: Sequence[str], lat0: float = 0.0, lon0: float = 0.0,
+                 step_size: float | None = None) -> None:
+        aircraft = list(aircraft)
+        if len(aircraft) < 2 or len(set(aircraft)) != len(aircraft):
+            raise ConfigurationError(f"separation monitor {name!r}: need at least 2 distinct aircraft names, got "
+                                     f"{aircraft}")
+        ins = [(f"{a}_{f}", u) for a in aircraft for f, u in (("lat", "deg"), ("lon", "deg"), ("h", "ft"))]
+        self.pairs = [(i, j) for i in range(len(aircraft)) for j in range(i + 1, len(aircraft))]
+        outs = [("min", "ft"), ("horizontal", "ft"), ("vertical", "ft")]
+        outs += [(f"d_{aircraft[i]}_{aircraft[j]}", "ft") for i, j in self.pairs]
+        super().__init__(name, ins, outs, feedthrough=True, step_size=step_size)
+        self.aircraft = aircraft
+        self._map = map_constants(lat0, lon0)
+
+    def outputs_at(self, t, u):
+        lat0, lon0, kn, ke = self._map
+        pos = [((u[3 * i] - lat0) * kn / FT, (u[3 * i + 1] - lon0) * ke / FT, u[3 * i + 2])
+               for i in range(len(self.aircraft))]
+        ds, dmin, hmin, vmin = [], math.inf, math.inf, 0.0
+        for i, j in self.pairs:
+            a, b = pos[i], pos[j]
+            dh = math.hypot(a[0] - b[0], a[1] - b[1])
+            d = math.hypot(dh, a[2] - b[2])
+            ds.append(d)
+            if d < dmin:
+                dmin, vmin = d, abs(a[2] - b[2])
+            hmin = min(hmin, dh)
+        return [dmin, hmin, vmin] + ds
+
+
+# -- encounter geometries ----------------------------------------------------------------------------------------
+
+#: encounter kinds: (own speed range [kt], intruder speed range [kt], intruder track relative to own [deg] range)
+ENCOUNTERS = {
+    "head_on": ((400.0, 500.0), (400.0, 500.0), (170.0, 190.0)),
+    "crossing": ((400.0, 500.0), (400.0, 500.0), (60.0, 120.0)),
+    "overtaking": ((300.0, 340.0), (480.0, 520.0), (-10.0, 10.0)),
+}
+
+
+def lat_lon_of(north_m: float, east_m: float, lat0: float = 0.0, lon0: float = 0.0) -> tuple[float, float]:
+    """Geodetic latitude and longitude [deg] of a point of the flat-earth map (:mod:`testbed.rta.terrain`)."""
+    _, _, kn, ke = map_constants(lat0, lon0)
+    return lat0 + north_m / kn, lon0 + east_m / ke
+
+
+def encounter_ics(kind: str, runs: int, seed: int, t_cpa: tuple[float, float] = (24.0, 30.0),
+                  miss_ft: tuple[float, float] = (-300.0, 300.0), dh_ft: tuple[float, float] = (-200.0, 200.0),
+                  altitude_ft: float = 10000.0) -> list[dict]:
+    """Monte Carlo draws of a two-aircraft encounter: the initial conditions that make it happen.
+
+    The own aircraft flies north from the origin; the intruder is placed so that, both flying straight on at
+    constant speed, it passes the own aircraft at the time ``t_cpa`` (drawn) with a horizontal miss distance
+    ``miss_ft`` (drawn, perpendicular to the relative velocity) and an altitude offset ``dh_ft`` (drawn): a
+    conflict inside any separation radius larger than ``hypot(miss, dh)``.  Speeds and the intruder's track
+    relative to the own come from :data:`ENCOUNTERS` (``kind``: head-on, crossing from either side, or
+    overtaking from behind).  For ``overtaking`` the intruder is the faster aircraft behind.
+
+    Returns
+    -------
+    list of dict
+        Per draw: ``own_kts``, ``own_lat``, ``own_lon``, ``own_h``, ``own_psi`` and the same for ``intruder_``,
+        plus the drawn ``t_cpa``, ``miss_ft``, ``dh_ft``, ``track_deg`` (rounded to 1e-9 deg or 1e-3 of the
+        unit so that a campaign file can carry them).
+    """
+    if kind not in ENCOUNTERS:
+        raise ConfigurationError(f"encounter kind {kind!r} is not one of {sorted(ENCOUNTERS)}")
+    v_own, v_int, track = ENCOUNTERS[kind]
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(runs):
+        vo, vi = rng.uniform(*v_own), rng.uniform(*v_int)
+        tr = rng.uniform(*track)
+        if kind == "crossing" and rng.random() < 0.5:
+            tr = -tr
+        tc, miss, dh = rng.uniform(*t_cpa), rng.uniform(*miss_ft), rng.uniform(*dh_ft)
+        # velocities in (north, east) [ft/s]; the own aircraft at the origin heading north
+        uo = np.array([vo * KT, 0.0])
+        ui = vi * KT * np.array([math.cos(math.radians(tr)), math.sin(math.radians(tr))])
+        w = ui - uo
+        perp = np.array([-w[1], w[0]]) / np.linalg.norm(w)
+        # intruder relative position at the closest point: miss * perp; back by t_cpa along the relative velocity
+        r0 = miss * perp - w * tc
+        lat_o, lon_o = lat_lon_of(0.0, 0.0)
+        lat_i, lon_i = lat_lon_of(r0[0] * FT, r0[1] * FT)
+        out.append({"own_kts": round(vo, 3), "own_lat": round(lat_o, 9), "own_lon": round(lon_o, 9),
+                    "own_h": altitude_ft, "own_psi": 0.0, "intruder_kts": round(vi, 3),
+                    "intruder_lat": round(lat_i, 9), "intruder_lon": round(lon_i, 9),
+                    "intruder_h": round(altitude_ft + dh, 3), "intruder_psi": round(tr % 360.0, 3),
+                    "t_cpa": round(tc, 3), "miss_ft": round(miss, 3), "dh_ft": round(dh, 3),
+                    "track_deg": round(tr, 3)})
+    return out
+
+
+# -- the campaign of N aircraft --------------------------------------------------------------------------------
+
+_PROPS = [(f, p) for f, _, p in STATE_INPUTS]
+_JSBSIM_OUTPUTS = [p for _, p in _PROPS] + ["velocities/vc-kts"]
+
+
+def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: float = 0.1,
+                     filter_fields: dict | None = None) -> tuple[dict, list[str]]:
+    """The blocks and connections of a diagram of F-16s that avoid each other.
+
+    Per aircraft ``a`` (``names``): the JSBSim F-16 ``a`` (trimmed, flown through the inner loops), its pilot
+    ``pilot_<a>`` (kind ``guided_pilot``: the heading and altitude of the start), its filter ``ca_<a>`` (kind
+    ``rta_collision`` with the others as traffic, in the order of ``names``), its inner loops ``loops_<a>``; and
+    one ``link`` (kind ``traffic_link``) and one ``sep`` (kind ``separation_monitor``).  ICs are left to the
+    caller (``blocks[a]["ic"]``).
+
+    Returns
+    -------
+    (dict, list of str)
+        ``[blocks]`` tables and the connection strings of a campaign file.
+    """
+    names = list(names)
+    blocks: dict = {}
+    conns: list[str] = []
+    n = len(names)
+    for i, a in enumerate(names):
+        others = names[:i] + names[i + 1:]
+        blocks[a] = {"kind": "jsbsim", "aircraft": "f16", "trim": "full",
+                     "ic": {"ic/h-sl-ft": 10000.0, "ic/vt-kts": 450.0, "ic/psi-true-deg": 0.0,
+                            "ic/lat-geod-deg": 0.0, "ic/long-gc-deg": 0.0},
+                     "inputs": ["fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm"], "outputs": list(_JSBSIM_OUTPUTS)}
+        blocks[f"pilot_{a}"] = {"kind": "guided_pilot"}
+        blocks[f"ca_{a}"] = {"kind": "rta_collision", "n_traffic": n - 1, **(filter_fields or {})}
+        blocks[f"loops_{a}"] = {"kind": "f16_inner_loop", "k_ff": 0.318, "k_r": 0.3}
+        for f, p in _PROPS:
+            conns += [f"{a}.{p} -> pilot_{a}.{f}", f"{a}.{p} -> ca_{a}.{f}", f"{a}.{p} -> link.{a}_{f}"]
+        conns += [f"{a}.{p} -> sep.{a}_{f}" for f, p in _PROPS[:3]]
+        conns += [f"pilot_{a}.n_cmd -> ca_{a}.n_cmd_nom", f"pilot_{a}.p_cmd -> ca_{a}.p_cmd_nom",
+                  f"ca_{a}.n_cmd -> loops_{a}.n_cmd", f"ca_{a}.p_cmd -> loops_{a}.p_cmd",
+                  f"{a}.accelerations/Nz -> loops_{a}.nz", f"{a}.velocities/p-rad_sec -> loops_{a}.p",
+                  f"loops_{a}.elevator -> {a}.fcs/elevator-cmd-norm", f"loops_{a}.aileron -> {a}.fcs/aileron-cmd-norm"]
+        conns += [f"ca_{a}.status -> link.{a}_status", f"ca_{a}.backup -> link.{a}_backup"]
+        for j, o in enumerate(others):
+            conns += [f"link.{o}_{f} -> ca_{a}.t{j + 1}_{f}" for f in TRAFFIC_FIELDS]
+    blocks["link"] = {"kind": "traffic_link", "aircraft": names, "period": period, "latency": latency}
+    blocks["sep"] = {"kind": "separation_monitor", "aircraft": names}
+    return blocks, conns
+
+
+def ring_ics(names: Sequence[str], radius_ft: float = 30000.0, kts: float = 450.0, altitude_ft: float = 10000.0,
+             offset_deg: float = 2.0) -> dict[str, dict]:
+    """Initial conditions of ``len(names)`` aircraft on a circle, each flying towards the centre (a converging
+    encounter of all of them at once, ``radius / V`` later); the tracks are turned by ``offset_deg`` so that no
+    two are exactly opposite (the symmetric head-on of two identical filters)."""
+    out = {}
+    for i, a in enumerate(names):
+        bearing = 360.0 * i / len(names)
+        lat, lon = lat_lon_of(radius_ft * FT * math.cos(math.radians(bearing)),
+                              radius_ft * FT * math.sin(math.radians(bearing)))
+        out[a] = {"ic/h-sl-ft": altitude_ft + 50.0 * (i % 3), "ic/vt-kts": kts,
+                  "ic/psi-true-deg": (bearing + 180.0 + offset_deg) % 360.0, "ic/lat-geod-deg": lat,
+                  "ic/long-gc-deg": lon}
+    return out
