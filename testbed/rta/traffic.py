@@ -26,14 +26,25 @@ inactive; non-cooperative: straight on at constant velocity):
   earlier on a fast closure and not at all on a slow one.  ``r'`` is the
   relative displacement of the predicted segment over the prediction step.
 
+Cooperation (``cooperative``, per other aircraft): a right-of-way protocol.
+The aircraft are ranked (the order of their names); each yields to those
+ranked before it, predicting them straight on (it escapes alone, as from a
+non-cooperative intruder), and relies on those ranked after it, predicting
+them on the escape they broadcast (their intent, straight on while their
+filter is inactive).  So in every pair one aircraft escapes as if alone and
+the other acts only if that broadcast escape does not suffice, choosing an
+escape compatible with it (as TCAS coordinates the senses of its resolution
+advisories).  Two filters that each relied on the other's escape would hand
+back together and leave the conflict to neither (measured: the switch from
+the other's escape to straight on drops the predicted margin by 1000 ft in
+one step); two that each predicted the other straight on could choose the
+same vertical escape (measured: both climbing, 211 ft at the closest point).
+
 Assumptions: the design model predicts each aircraft well enough for the
 blending margins (``h_full``); a cooperative aircraft flies the backup it
 broadcasts (all filters share the backup table) and flies straight on until
 its filter acts; a non-cooperative intruder flies straight on; the link's age
-is known (it is an output).  Two filters that act at the same step choose
-without knowing each other's choice; the next step each sees the other's
-intent and keeps its escape unless another one predicts ``switch_margin``
-more separation.
+is known (it is an output).
 None of these holds exactly on JSBSim: ``campaigns/f16_collision.toml``
 measures the separation that results.
 """
@@ -252,7 +263,7 @@ def encounter_ics(kind: str, runs: int, seed: int, t_cpa: tuple[float, float] = 
         # intruder relative position at the closest point: miss * perp; back by t_cpa along the relative velocity
         r0 = miss * perp - w * tc
         lat_o, lon_o = lat_lon_of(0.0, 0.0)
-        lat_i, lon_i = lat_lon_of(r0[0] * FT, r0[1] * FT)
+        lat_i, lon_i = lat_lon_of(float(r0[0]) * FT, float(r0[1]) * FT)
         out.append({"own_kts": round(vo, 3), "own_lat": round(lat_o, 9), "own_lon": round(lon_o, 9),
                     "own_h": altitude_ft, "own_psi": 0.0, "intruder_kts": round(vi, 3),
                     "intruder_lat": round(lat_i, 9), "intruder_lon": round(lon_i, 9),
@@ -269,12 +280,13 @@ _JSBSIM_OUTPUTS = [p for _, p in _PROPS] + ["velocities/vc-kts"]
 
 
 def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: float = 0.1,
-                     filter_fields: dict | None = None) -> tuple[dict, list[str]]:
+                     filter_fields: dict | None = None, pilot_fields: dict | None = None) -> tuple[dict, list[str]]:
     """The blocks and connections of a diagram of F-16s that avoid each other.
 
     Per aircraft ``a`` (``names``): the JSBSim F-16 ``a`` (trimmed, flown through the inner loops), its pilot
     ``pilot_<a>`` (kind ``guided_pilot``: the heading and altitude of the start), its filter ``ca_<a>`` (kind
-    ``rta_collision`` with the others as traffic, in the order of ``names``), its inner loops ``loops_<a>``; and
+    ``rta_collision`` with the others as traffic, in the order of ``names``, and the right-of-way protocol of the
+    module docstring by that order), its inner loops ``loops_<a>``; and
     one ``link`` (kind ``traffic_link``) and one ``sep`` (kind ``separation_monitor``).  ICs are left to the
     caller (``blocks[a]["ic"]``).
 
@@ -293,8 +305,11 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
                      "ic": {"ic/h-sl-ft": 10000.0, "ic/vt-kts": 450.0, "ic/psi-true-deg": 0.0,
                             "ic/lat-geod-deg": 0.0, "ic/long-gc-deg": 0.0},
                      "inputs": ["fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm"], "outputs": list(_JSBSIM_OUTPUTS)}
-        blocks[f"pilot_{a}"] = {"kind": "guided_pilot"}
-        blocks[f"ca_{a}"] = {"kind": "rta_collision", "n_traffic": n - 1, **(filter_fields or {})}
+        blocks[f"pilot_{a}"] = {"kind": "guided_pilot", **(pilot_fields or {})}
+        # right of way by order: the aircraft yields to those before it (predicts them straight on, escapes
+        # alone) and relies on the broadcast escapes of those after it
+        blocks[f"ca_{a}"] = {"kind": "rta_collision", "n_traffic": n - 1,
+                             "cooperative": [names.index(o) > i for o in others], **(filter_fields or {})}
         blocks[f"loops_{a}"] = {"kind": "f16_inner_loop", "k_ff": 0.318, "k_r": 0.3}
         for f, p in _PROPS:
             conns += [f"{a}.{p} -> pilot_{a}.{f}", f"{a}.{p} -> ca_{a}.{f}", f"{a}.{p} -> link.{a}_{f}"]

@@ -50,8 +50,12 @@ class RTACollisionConfig(_RTACommon):
     kind: Literal["rta_collision"] = "rta_collision"
     n_traffic: int = Field(ge=1, description="Other aircraft whose states are inputs t<j>_<field> (j = 1..n).")
     radius_ft: float = Field(500.0, gt=0, description="Separation radius kept from each of them [ft] (3-D).")
-    cooperative: bool = Field(True, description="Predict the others flying the backup they broadcast as their "
-                                                "intent (straight on without one) rather than always straight on.")
+    cooperative: bool | list[bool] = Field(True, description="Per other aircraft (or one flag for all): predict it "
+                                                           "flying the backup it broadcasts as its intent (straight "
+                                                           "on without one), or always straight on (false). The "
+                                                           "right-of-way protocol: an aircraft relies on the intents "
+                                                           "of those that yield to it, and predicts straight on "
+                                                           "those it yields to.")
     barrier: Literal["distance", "ttc"] = Field("distance", description="Separation barrier: 'distance' "
                                                 "(|r| - D) or 'ttc' (|r| - D - ttc_s * closing speed).")
     ttc_s: float = Field(2.0, gt=0, description="Time to collision kept by the 'ttc' barrier [s].")
@@ -60,8 +64,11 @@ class RTACollisionConfig(_RTACommon):
     horizon: float = Field(12.0, gt=0, description="Prediction horizon [s].")
     dt_pred: float = Field(0.25, gt=0, description="RK4 step of the predictions [s].")
     subsamples: int = Field(2, ge=1, description="Margin samples per prediction step.")
-    h_on: float = Field(400.0, description="Predicted separation margin [ft] under which the filter starts to act.")
-    h_full: float = Field(150.0, description="Predicted margin [ft] under which the escape is applied alone.")
+    h_on: float = Field(500.0, description="Predicted separation margin [ft] under which the filter starts to act.")
+    h_full: float = Field(250.0, description="Predicted margin [ft] under which the escape is applied alone (the "
+                                             "design model's error over an escape is to stay within it: with 150 ft "
+                                             "the time-to-collision barrier had infeasible steps in non-cooperative "
+                                             "crossings, measured).")
     backups: list[BackupSpec] = Field(default_factory=_collision_backups,
                                       description="Escape manoeuvres (default: level turns at 60 deg bank to the "
                                                   "right and to the left, 3 g at most, holding the altitude; a "
@@ -78,7 +85,8 @@ class RTACollisionConfig(_RTACommon):
         from testbed.rta.engine import RTAConfig
 
         return RTAConfig(tuple(b.backup() for b in self.backups), n_traffic=self.n_traffic,
-                         radius_ft=self.radius_ft, cooperative=self.cooperative, barrier=self.barrier,
+                         radius_ft=self.radius_ft, cooperative=self.cooperative if isinstance(self.cooperative, bool)
+                         else tuple(self.cooperative), barrier=self.barrier,
                          ttc_s=self.ttc_s if self.barrier == "ttc" else 0.0, **self._common(name, ctx))
 
     def build(self, name: str, ctx: BuildContext):
@@ -122,6 +130,8 @@ class SeparationMonitorConfig(BlockConfigBase):
 
     kind: Literal["separation_monitor"] = "separation_monitor"
     aircraft: list[str] = Field(min_length=2, description="Aircraft names (port prefixes).")
+    encounter: str = Field("", description="Label of the encounter (a swept parameter names the geometry of each run "
+                                           "in summary.csv; not used by the block).")
 
     def build(self, name: str, ctx: BuildContext):
         from testbed.rta.traffic import SeparationMonitorBlock

@@ -220,7 +220,7 @@ static void tbr_traffic(const double* io) {
     int j, k;
     for (j = 0; j < TBR_NT; ++j) {
         const double* u = io + 11 + TBR_NTF * j;
-        int intent = (TBR_COOP && u[10] >= 0.0 && u[10] < TBR_NB) ? (int)u[10] : -1;
+        int intent = (tbr_coop[j] && u[10] >= 0.0 && u[10] < TBR_NB) ? (int)u[10] : -1;
         double x[TBR_NX], age = u[9] > 0.0 ? u[9] : 0.0;
         int k_age = (int)ceil(age / 0.1 - 1e-9);
         tbr_state_of(u, x);
