@@ -204,8 +204,8 @@ class GuidedPilotBlock(PythonBlock):
 
     def __init__(self, name: str, heading_deg: float = 0.0, altitude_ft: float | None = None,
                  t_push: float | None = None, gamma_deg: float = -30.0, bank_deg: float | None = None,
-                 rate_deg: float = 10.0, bank_max_deg: float = 60.0, p_max: float = 1.0, k_chi: float = 1.0,
-                 k_phi: float = 2.0, k_h: float = 0.8, gamma_lim_deg: float = 10.0, shaper: Shaper = _PILOT_STICK,
+                 rate_deg: float = 10.0, bank_max_deg: float = 60.0, p_max: float = 1.0, k_chi: float = 0.3,
+                 k_phi: float = 1.5, k_h: float = 0.8, gamma_lim_deg: float = 10.0, shaper: Shaper = _PILOT_STICK,
                  aware: bool = False, step_size: float | None = None) -> None:
         ins = _STATE_PORTS + ([("rta_status", "")] if aware else [])
         super().__init__(name, ins, [("n_cmd", ""), ("p_cmd", "rad/s")], feedthrough=True,
@@ -346,7 +346,7 @@ class LowLevelPilotBlock(PythonBlock):
             chi_ref, bank_max = c, b
         h_ref = self._terrain_ahead(n, e, chi, V) + self.agl
         g_ref = max(-self.gamma_down, min(self.gamma_up, self.k_h * (h_ref - h) / V))
-        n_t, p_t = _guidance(V, gam, chi, phi, chi_ref, g_ref, 1.0, 2.0, bank_max, 1.0)
+        n_t, p_t = _guidance(V, gam, chi, phi, chi_ref, g_ref, 0.3, 1.5, bank_max, 1.0)
         nc, pc = self.stick.propose(n_t, p_t, self._step_h)
         return (nc, pc, h_ref, wrap(chi_ref))
 

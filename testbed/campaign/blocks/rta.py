@@ -236,3 +236,75 @@ class RateMonitorConfig(BlockConfigBase):
         from testbed.rta.blocks import RateMonitorBlock
 
         return RateMonitorBlock(name, self.unit, self.tau, step_size=self.step_size)
+
+
+# ---------------------------------------------------------------------------------------------
+# geofence: keep-in and keep-out zones with altitude bands
+# ---------------------------------------------------------------------------------------------
+class ZoneSpec(StrictConfig):
+    """A convex zone (:class:`testbed.rta.fence.Zone`)."""
+
+    kind: Literal["keep_in", "keep_out"] = Field(description="Stay inside (keep_in) or outside (keep_out).")
+    vertices: list[tuple[float, float]] = Field(description="Corners [[north, east], ...] [m], convex, >= 3.")
+    floor_ft: float | None = Field(None, description="Lower end of the zone's altitude band [ft] (none: no floor).")
+    ceiling_ft: float | None = Field(None, description="Upper end of the altitude band [ft] (none: no ceiling).")
+    name: str = Field("zone", description="Name (messages).")
+
+    def zone(self):
+        import math
+
+        from testbed.rta.fence import Zone
+
+        return Zone(self.kind, tuple(tuple(v) for v in self.vertices),
+                    -math.inf if self.floor_ft is None else self.floor_ft,
+                    math.inf if self.ceiling_ft is None else self.ceiling_ft, self.name)
+
+
+def _fence(zones: list[ZoneSpec], kappa: float, margin_ft: float):
+    from testbed.rta.fence import Fence
+
+    return Fence(tuple(z.zone() for z in zones), kappa=kappa, margin_ft=margin_ft)
+
+
+def _orbit_backups() -> list[BackupSpec]:
+    return [BackupSpec(name="left", bank_deg=-70.0, n_pull=4.0, hold_altitude=True),
+            BackupSpec(name="right", bank_deg=70.0, n_pull=4.0, hold_altitude=True)]
+
+
+@register
+class RTAGeofenceConfig(_RTACommon):
+    """Geofence RTA: keep-in / keep-out zones with altitude bands; escapes are level orbits checked to the circle."""
+
+    kind: Literal["rta_geofence"] = "rta_geofence"
+    zones: list[ZoneSpec] = Field(description="The zones (convex polygons with altitude bands).")
+    kappa: float = Field(0.02, gt=0, description="Sharpness of the smooth extrema composing the zones [1/ft].")
+    margin_ft: float = Field(0.0, ge=0, description="Distance kept from the fence [ft].")
+    backups: list[BackupSpec] = Field(default_factory=_orbit_backups,
+                                      description="Escape manoeuvres (default: level orbits at 70 deg bank, left and "
+                                                  "right, holding the altitude; each is checked to the end of its "
+                                                  "circle).")
+    h_on: float = Field(2000.0, description="Predicted distance [ft] under which the filter starts to act.")
+    h_full: float = Field(300.0, description="Predicted distance [ft] under which the escape is applied alone.")
+    horizon: float = Field(8.0, gt=0, description="Prediction horizon [s] (the roll into the orbit; the orbit "
+                                                  "itself is checked as a circle).")
+
+    def _block(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import RTAFilterBlock
+        from testbed.rta.engine import RTAConfig
+
+        cfg = RTAConfig(tuple(b.backup() for b in self.backups), fence=_fence(self.zones, self.kappa, self.margin_ft),
+                        orbit=True, kappa=self.kappa, **self._common(name, ctx))
+        return RTAFilterBlock(name, cfg, compiled=self.compiled, step_size=self.step_size)
+
+
+@register
+class FenceMonitorConfig(BlockConfigBase):
+    """Distance to a geofence [ft], exact (inputs lat, lon [deg], h [ft]; outputs distance, horizontal, north, east)."""
+
+    kind: Literal["fence_monitor"] = "fence_monitor"
+    zones: list[ZoneSpec] = Field(description="The zones (as the filter's).")
+
+    def build(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import FenceMonitorBlock
+
+        return FenceMonitorBlock(name, _fence(self.zones, 0.02, 0.0), step_size=self.step_size)
