@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -38,29 +40,110 @@ def _chromium() -> str | None:
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
-def render_in_chromium(report: Path, tmp_path: Path) -> tuple[dict, str]:
-    """Open a report in headless Chromium: ``({"errors": [...], "plots": n}, dom)`` after its scripts ran."""
+def _devtools(browser: str, profile: Path, timeout: float):
+    """A headless Chromium driven through the DevTools protocol over a pipe (``--remote-debugging-pipe``: JSON
+    messages ending in NUL on fds 3 and 4), no extra package: yields ``call(method, params, session) -> result``."""
+    import os
+
+    r_in, w_in = os.pipe()    # the browser reads fd 3
+    r_out, w_out = os.pipe()  # and writes fd 4
+
+    def fds():
+        os.dup2(r_in, 3)
+        os.dup2(w_out, 4)
+
+    proc = subprocess.Popen([browser, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                             "--window-size=1280,900", f"--user-data-dir={profile}", "--remote-debugging-pipe",
+                             "about:blank"], pass_fds=(3, 4), preexec_fn=fds, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    os.close(r_in)
+    os.close(w_out)
+    out, inp = os.fdopen(w_in, "wb", buffering=0), os.fdopen(r_out, "rb", buffering=0)
+    state = {"id": 0, "buf": b""}
+
+    def call(method, params=None, session=None):
+        state["id"] += 1
+        msg = {"id": state["id"], "method": method, "params": params or {}}
+        if session:
+            msg["sessionId"] = session
+        out.write(json.dumps(msg).encode() + b"\0")
+        while True:
+            while b"\0" in state["buf"]:
+                m, state["buf"] = state["buf"].split(b"\0", 1)
+                d = json.loads(m)
+                if d.get("id") == state["id"]:
+                    if "error" in d:
+                        raise RuntimeError(f"{method}: {d['error']}")
+                    return d["result"]
+            chunk = inp.read(1 << 16)
+            if not chunk:
+                raise RuntimeError("the browser closed its DevTools pipe")
+            state["buf"] += chunk
+
+    try:
+        yield call
+    finally:
+        try:
+            call("Browser.close")
+        except Exception:  # noqa: BLE001 - it may be gone already
+            pass
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def render_in_chromium(report: Path, tmp_path: Path, render_all: bool = True) -> tuple[dict, str]:
+    """Open a report in headless Chromium: ``({"errors", "plots", "first", "ready_ms", "plotly_ms", "all_ms"}, dom)``.
+
+    The browser runs already (a blank page) when the report is opened, as a user's does. Times are the page's own
+    wall clock (``performance.now()``, from navigation start): ``ready_ms`` when its first screen was drawn
+    (parsed, data inflated, the plots on that screen drawn; ``first`` of them), ``plotly_ms`` when plotly.js was
+    inflated and evaluated (every plot can be drawn from then on), ``all_ms`` and ``plots`` when every plot was
+    drawn (``render_all``). ``errors``: uncaught script errors and rejected promises of the page.
+    """
     browser = _chromium()
     if browser is None:
         pytest.skip("chromium is not installed (.ci/run installs Debian's chromium)")
-    text = report.read_text()
-    # count rendered plots and collect console errors through the DevTools-free route: dump the DOM
-    # after the scripts ran, with a page script that records errors into the DOM
+    from contextlib import contextmanager
+
+    tmp_path.mkdir(parents=True, exist_ok=True)
     probe = tmp_path / "probe.html"
-    probe.write_text(text.replace("<head>", "<head><script>window.__errors=[];window.addEventListener('error',"
-                                  "function(e){window.__errors.push(String(e.message));});</script>", 1)
-                     .replace("</body>", "<script>setTimeout(function(){var d=document.createElement('pre');"
-                              "d.id='probe';d.textContent=JSON.stringify({errors:window.__errors,plots:"
-                              "Array.prototype.filter.call(document.querySelectorAll('.plot'),function(e){"
-                              "return e.querySelector('.main-svg')}).length});document.body.appendChild(d);"
-                              "},500);</script></body>", 1))
-    proc = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                           f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000", "--dump-dom",
-                           probe.as_uri()], capture_output=True, text=True, timeout=120)
-    dom = proc.stdout
-    assert 'id="probe"' in dom, proc.stderr[-2000:]
-    return json.loads(dom.split('id="probe">', 1)[1].split("</pre>", 1)[0].replace("&quot;", '"')), dom
+    probe.write_text(report.read_text().replace(
+        "<head>", "<head><script>window.__errors=[];window.addEventListener('error',function(e){"
+        "window.__errors.push(String(e.message));});window.addEventListener('unhandledrejection',function(e){"
+        "window.__errors.push(String(e.reason));});</script>", 1))
+    count = ("function(){return Array.prototype.filter.call(document.querySelectorAll('.plot'),function(e){"
+             "return e.querySelector('.main-svg')}).length}")
+    # a page whose promise never settles gives up after 90 s rather than hang the test
+    expr = ("Promise.race([new Promise(function(res){setTimeout(function(){res({errors:['no answer in 90 s'],"
+            "plots:-1})},90000);}),new Promise(function(res){(function w(){if(location.protocol==='file:'"
+            "&&document.readyState!=='loading'"
+            "&&(window.testbedReport||document.readyState==='complete'))res();else setTimeout(w,5);})();})"
+            ".then(function(){var count=" + count + ",r=window.testbedReport;"
+            "if(!r)return {errors:window.__errors.concat(['no report script']),plots:count()};"
+            "return r.ready.then(function(){var first=count(),ms=+document.body.dataset.readyMs;"
+            + ("return r.renderAll()" if render_all else "return Promise.resolve()") +
+            ".then(function(){return {errors:window.__errors.concat(r.state.errors),plots:count(),first:first,"
+            "ready_ms:ms,plotly_ms:+document.body.dataset.plotlyMs,all_ms:Math.round(performance.now()),"
+            "marks:Object.assign({},document.body.dataset),"
+            "dom:document.documentElement.outerHTML};});},"
+            "function(e){return {errors:window.__errors.concat([String(e)]),plots:count()};});})])")
+    with contextmanager(_devtools)(browser, tmp_path / "profile", 120) as call:
+        page = next(t for t in call("Target.getTargets")["targetInfos"] if t["type"] == "page")
+        sid = call("Target.attachToTarget", {"targetId": page["targetId"], "flatten": True})["sessionId"]
+        call("Page.enable", session=sid)
+        call("Page.navigate", {"url": probe.as_uri()}, sid)
+        for _ in range(100):
+            r = call("Runtime.evaluate", {"expression": expr, "awaitPromise": True, "returnByValue": True}, sid)
+            if "exceptionDetails" not in r and r["result"].get("value") is not None:
+                break
+            time.sleep(0.05)  # the about:blank context was torn down by the navigation: again
+        else:
+            raise AssertionError(f"the report did not open: {r}")
+    payload = r["result"]["value"]
+    return payload, payload.pop("dom", "")
 
 
 def test_report_opens_in_headless_chromium_with_plots_and_no_script_errors(tmp_path):
@@ -74,7 +157,10 @@ def test_report_opens_in_headless_chromium_with_plots_and_no_script_errors(tmp_p
     assert "http://" not in text.split("<script>", 1)[0] and "src=\"http" not in text  # self-contained
     payload, dom = render_in_chromium(report, tmp_path)
     assert payload["errors"] == []
-    assert payload["plots"] == 4  # the quickstart's four panels, each rendered
+    from testbed.campaign.report import embedded_data
+
+    figs = embedded_data(text)["figs"]
+    assert payload["plots"] == len(figs) >= 4 + 6  # the quickstart's four panels and its runs' plots, each rendered
     assert "Pass/fail matrix" in dom and "Safety-filter interventions" in dom
 
 
@@ -113,10 +199,14 @@ def test_a_hostile_swept_value_does_not_stop_the_report_plots(tmp_path):
     f.write_text(HOSTILE)
     run_campaign(f, tmp_path / "out", workers=1)
     text = (tmp_path / "out" / "report.html").read_text()
-    script_data = text.split("var figures = ", 1)[1]
-    assert "<!--" not in script_data.split("</script>", 1)[0]  # escaped inside the element
+    for script in re.findall(r"<script[^>]*>(.*?)</script>", text, re.S):
+        assert "<!--" not in script and "<b>" not in script  # nothing of the values inside a script element
+    from testbed.campaign.report import embedded_data
+
+    data = embedded_data(text)
+    assert {tr["name"] for tr in data["figs"]["hist0"]["data"]} == {"unit=<!--<script>", "unit=</script><b>&amp;"}
     payload, _ = render_in_chromium(tmp_path / "out" / "report.html", tmp_path)
-    assert payload["errors"] == [] and payload["plots"] == 2
+    assert payload["errors"] == [] and payload["plots"] == len(data["figs"]) >= 2
 
 
 def test_committed_campaign_reference_is_the_generated_one(capsys):

@@ -11,6 +11,7 @@ import time
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from testbed.campaign.spec import CampaignValidationError, load_campaign, parse_overrides
@@ -364,8 +365,8 @@ def test_a_monte_carlo_report_reads_only_the_runs_it_draws(tmp_path, monkeypatch
     monkeypatch.setattr(report, "read_result", lambda p: (read.append(p), real(p))[1])
     path = report.write_report(tmp_path / "out")
     assert len(read) == 4  # the drawn runs only; the envelope comes from the profiles in run.json
-    text = path.read_text()
-    assert "Monte Carlo envelope: act.y (30 runs)" in text
+    figs = report.embedded_data(path.read_text())["figs"]
+    assert figs["env0"]["layout"]["title"]["text"] == "Monte Carlo envelope: act.y (30 runs)"
 
 
 def test_parquet_results_are_judged_and_reported_like_csv(tmp_path):
@@ -384,7 +385,8 @@ def test_parquet_results_are_judged_and_reported_like_csv(tmp_path):
     ta = read_result(tmp_path / "csv" / "runs" / ra["run_id"] / "timeseries.csv")
     tb = read_result(tmp_path / "pq" / "runs" / rb["run_id"] / "timeseries.parquet")
     assert ta.columns == tb.columns and (ta.data == tb.data).all() and (ta.time == tb.time).all()
-    assert "act.y" in report.write_report(tmp_path / "pq").read_text()
+    arrays = report.embedded_data(report.write_report(tmp_path / "pq").read_text())["arrays"]
+    assert arrays[f"{rb['run_id']}|act.y"] == pytest.approx(list(tb["act.y"]), rel=1e-4)  # drawn from the parquet
 
 
 def test_a_long_run_streams_its_samples_in_chunks(tmp_path):
@@ -395,7 +397,19 @@ def test_a_long_run_streams_its_samples_in_chunks(tmp_path):
     sim.stream_to([(tmp_path / "ts.csv", lambda c: True)], chunk=64)
     flushed = []
     real = sim.recorder.flush
-    sim.recorder.flush = lambda rows, first: (flushed.append(len(rows)), real(rows, first))[1]
+    sim.recorder.flush = lambda rows, first, **kw: (flushed.append(len(rows)), real(rows, first, **kw))[1]
     res = sim.run(2.0)
     assert max(flushed) <= 64 and sum(flushed) == 2001  # never more than one chunk in memory
     assert res.time[-1] == pytest.approx(2.0) and res["s.y"][-1] == 2.0 and res["s.y"][0] == 0.0
+
+
+def test_record_every_keeps_every_nth_sample_and_the_last(tmp_path):
+    from testbed.campaign.runner import run_campaign
+    from testbed.core.recorder import read_result
+
+    f = tmp_path / "c.toml"
+    f.write_text(GOOD.replace("step_size = 0.1", "step_size = 0.01\nrecord_every = 7"))
+    rec = run_campaign(f, tmp_path / "out", workers=1, report=False).records[0]
+    ts = read_result(tmp_path / "out" / "runs" / rec["run_id"] / "timeseries.csv")
+    np.testing.assert_allclose(ts.time[:-1], 0.07 * np.arange(len(ts.time) - 1), atol=1e-12)
+    assert ts.time[-1] == pytest.approx(1.0) and len(ts.time) == 100 // 7 + 2

@@ -23,7 +23,7 @@ import pytest
 from testbed.campaign.runner import run_campaign
 from testbed.core.errors import ConfigurationError
 from testbed.core.result import SimulationResult
-from testbed.metrics.intervention import activation_rate, intervention_stats
+from testbed.metrics.intervention import acceptance_stats, activation_rate
 from testbed.rta import Backup, ElevationGrid, Fence, RTAConfig, RTAFilter, Zone, make_terrain
 from testbed.rta.fence import smooth_max, smooth_min
 from testbed.rta.terrain import north_east_to_lat_lon
@@ -239,14 +239,14 @@ def test_intervention_stats_on_synthetic_signals():
     demand = np.zeros_like(t, bool)
     demand[20:30] = True  # the filter stopped demanding at 3.0 s: 1.0 s of hand-back lag
     demand[70:] = True
-    out = intervention_stats(t, st, u, un, demand, ["n_cmd", "p_cmd"])
+    out = acceptance_stats(t, st, u, un, demand, ["n_cmd", "p_cmd"])
     assert out["time_modified_s"] == pytest.approx(5.0)
     assert out["episode_max_s"] == pytest.approx(3.0) and out["episode_mean_s"] == pytest.approx(2.5)
     assert out["handback_lag_max_s"] == pytest.approx(1.0)
     assert out["max_dev.n_cmd"] == pytest.approx(3.0) and out["max_dev.p_cmd"] == pytest.approx(0.5)
     assert out["jerk_max.n_cmd"] == pytest.approx(30.0)  # the 3.0 deviation dropped to 0 within one 0.1 s step
     assert out["jerk_max.p_cmd"] == pytest.approx(5.0)
-    assert math.isnan(intervention_stats(t, st, u, un)["handback_lag_max_s"])
+    assert math.isnan(acceptance_stats(t, st, u, un)["handback_lag_max_s"])
     from scipy.stats import binomtest
 
     recs = [{"filters": {"f": {"activation_episodes": e}}} for e in (0, 2, 0, 0, 1)]
