@@ -155,12 +155,12 @@ class _Smoothed:
 
 
 def _guidance(V, gam, chi, phi, chi_ref, gam_ref, k_chi, k_phi, bank_max, p_max, bank_ref=None,
-              n_limits=(-1.0, 6.0)) -> tuple[float, float]:
+              n_limits=(-1.0, 6.0), k_gam: float = 1.5) -> tuple[float, float]:
     """Coordinated turn to a heading (or a fixed bank) and a flight-path angle: targets ``(n, p)``."""
     if bank_ref is None:
         bank_ref = max(-bank_max, min(bank_max, k_chi * wrap(chi_ref - chi) * V / G_FT))
     p_t = max(-p_max, min(p_max, k_phi * wrap(bank_ref - phi)))
-    n = math.cos(gam) / max(math.cos(phi), 0.3) + 1.5 * (gam_ref - gam) * V / G_FT
+    n = math.cos(gam) / max(math.cos(phi), 0.3) + k_gam * (gam_ref - gam) * V / G_FT
     return max(n_limits[0], min(n_limits[1], n)), p_t
 
 
@@ -172,7 +172,7 @@ class GuidedPilotBlock(PythonBlock):
     ``t_push`` the flight-path reference moves to ``gamma_deg`` at ``rate_deg`` per second and, with
     ``bank_deg``, the bank is held there instead of the heading.  Commands: coordinated turn
     ``phi_ref = sat(k_chi wrap(chi_ref - chi) V/g, +-bank_max)``, ``p = sat(k_phi (phi_ref - phi), +-p_max)``,
-    ``n = cos(gamma)/max(cos(phi), 0.3) + 1.5 (gamma_ref - gamma) V/g``, altitude hold by
+    ``n = cos(gamma)/max(cos(phi), 0.3) + k_gam (gamma_ref - gamma) V/g``, altitude hold by
     ``gamma_ref = sat(k_h (h_ref - h)/V, +-gamma_lim)``, both through the pilot's stick smoothing
     (:class:`~testbed.rta.model.Shaper`).
 
@@ -206,7 +206,7 @@ class GuidedPilotBlock(PythonBlock):
                  t_push: float | None = None, gamma_deg: float = -30.0, bank_deg: float | None = None,
                  rate_deg: float = 10.0, bank_max_deg: float = 60.0, p_max: float = 1.0, k_chi: float = 0.3,
                  k_phi: float = 1.5, k_h: float = 0.8, gamma_lim_deg: float = 10.0, shaper: Shaper = _PILOT_STICK,
-                 aware: bool = False, step_size: float | None = None) -> None:
+                 aware: bool = False, k_gam: float = 1.5, step_size: float | None = None) -> None:
         ins = _STATE_PORTS + ([("rta_status", "")] if aware else [])
         super().__init__(name, ins, [("n_cmd", ""), ("p_cmd", "rad/s")], feedthrough=True,
                          step_size=step_size)
@@ -218,6 +218,7 @@ class GuidedPilotBlock(PythonBlock):
         self.rate, self.bank_max = math.radians(rate_deg), math.radians(bank_max_deg)
         self.p_max, self.k_chi, self.k_phi, self.k_h = float(p_max), float(k_chi), float(k_phi), float(k_h)
         self.gamma_lim = math.radians(gamma_lim_deg)
+        self.k_gam = float(k_gam)
         self.stick = _Smoothed(shaper)
         self._h0 = None
         self._step_h = step_size or 0.0
@@ -236,7 +237,7 @@ class GuidedPilotBlock(PythonBlock):
         bank_ref = None
         if back is not None:
             n_t, p_t = _guidance(V, gam, chi, phi, back[1], back[0], self.k_chi, self.k_phi, self.bank_max,
-                                 self.p_max, 0.0)
+                                 self.p_max, 0.0, k_gam=self.k_gam)
             return self.stick.propose(n_t, p_t, self._step_h)
         if self.t_push is not None and t >= self.t_push:
             g = self.gamma
@@ -245,7 +246,7 @@ class GuidedPilotBlock(PythonBlock):
         else:
             g_ref = max(-self.gamma_lim, min(self.gamma_lim, self.k_h * (self._h0 - h) / V))
         n_t, p_t = _guidance(V, gam, chi, phi, self.heading, g_ref, self.k_chi, self.k_phi, self.bank_max,
-                             self.p_max, bank_ref)
+                             self.p_max, bank_ref, k_gam=self.k_gam)
         return self.stick.propose(n_t, p_t, self._step_h)
 
     def setup(self, ctx) -> None:

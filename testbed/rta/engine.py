@@ -105,6 +105,10 @@ class RTAConfig:
         Terrain term; with ``floor_ft`` the clearance kept above it [ft].
     fence : Fence, optional
         Geofence term; ``orbit`` adds the steady-turn check at the end of each prediction.
+    orbit_radius_factor : float
+        Ratio of the aircraft's steady-turn radius to the coordinated level turn's ``V^2 cos^2(gamma) / (g
+        tan|phi|)`` at the same bank (>= 1; the orbit's circle is checked at the larger radius, tangent to the
+        path at the end of the prediction, so that it contains the real, wider circle).
     n_traffic : int
         Other aircraft whose states are inputs (0: no separation term).
     radius_ft : float
@@ -135,6 +139,7 @@ class RTAConfig:
     floor_ft: float = 0.0
     fence: Fence | None = None
     orbit: bool = False
+    orbit_radius_factor: float = 1.0
     n_traffic: int = 0
     radius_ft: float = 0.0
     cooperative: bool = True
@@ -167,6 +172,9 @@ class RTAConfig:
         if not 0 <= self.traffic_backup < len(self.backups):
             raise ConfigurationError(f"RTA filter {self.name!r}: traffic_backup {self.traffic_backup} is not a "
                                      f"backup index (0..{len(self.backups) - 1})")
+        if not self.orbit_radius_factor >= 1.0:
+            raise ConfigurationError(f"RTA filter {self.name!r}: orbit_radius_factor must be >= 1 (a smaller circle "
+                                     f"does not contain the real one), got {self.orbit_radius_factor}")
         if not self.h_on > self.h_full:
             raise ConfigurationError(f"RTA filter {self.name!r}: h_on {self.h_on} must exceed h_full {self.h_full}")
         if not (self.step > 0 and self.kappa > 0 and self.switch_margin >= 0):
@@ -330,7 +338,7 @@ class RTAFilter:
                 if v < hmin:
                     hmin, tmin = v, (k - 1 + f) * cfg.dt
         if cfg.orbit and cfg.fence is not None and abs(x[6]) > math.radians(5.0):
-            R = x[3] * x[3] * math.cos(x[4]) ** 2 / (G_FT * math.tan(abs(x[6])))  # ft
+            R = cfg.orbit_radius_factor * x[3] * x[3] * math.cos(x[4]) ** 2 / (G_FT * math.tan(abs(x[6])))  # ft
             sg = 1.0 if x[6] > 0 else -1.0
             cn, ce = x[0] - sg * R * FT * math.sin(x[5]), x[1] + sg * R * FT * math.cos(x[5])
             v = cfg.fence.margin(cn, ce, x[2], radius=R)
@@ -398,7 +406,8 @@ class RTAFilter:
              "TERRAIN": int(cfg.terrain is not None), "FENCE": int(cfg.fence is not None), "ORBIT": int(cfg.orbit),
              "COOP": int(cfg.cooperative), "TBK": cfg.traffic_backup}
         f = {"DT": cfg.dt, "STEP": cfg.step, "FLOOR": cfg.floor_ft, "RADIUS": cfg.radius_ft, "HON": cfg.h_on,
-             "HFULL": cfg.h_full, "SWITCH": cfg.switch_margin, "KAPPA": cfg.kappa, "SNAPN": cfg.snap[0],
+             "HFULL": cfg.h_full, "RFAC": cfg.orbit_radius_factor, "SWITCH": cfg.switch_margin, "KAPPA": cfg.kappa,
+             "SNAPN": cfg.snap[0],
              "SNAPP": cfg.snap[1], "LAT0": lat0, "LON0": lon0, "KN": kn, "KE": ke, "TAUN": m.tau_n,
              "KI": m.k_i, "NMIN": m.n_min, "NMAX": m.n_max, "PMAX": m.p_max, "KC": sh.k_c,
              "KV": sh.k_v, "NRATE": sh.n_rate, "PRATE": sh.p_rate}

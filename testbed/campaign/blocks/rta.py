@@ -183,6 +183,8 @@ class GuidedPilotConfig(BlockConfigBase):
     rate_deg: float = Field(10.0, gt=0, description="Rate of the flight-path reference [deg/s].")
     bank_max_deg: float = Field(60.0, gt=0, lt=85, description="Largest bank of the heading hold [deg].")
     p_max: float = Field(1.0, gt=0, description="Largest roll rate [rad/s].")
+    k_gam: float = Field(1.5, gt=0, description="Flight-path gain [1/s]: n = cos(gamma)/cos(phi) + k_gam "
+                                                "(gamma_ref - gamma) V/g.")
     aware: bool = Field(False, description="Add the input rta_status: once the filter has flown the aircraft out and "
                                            "handed it back, the pilot flies on wings level holding the flight-path "
                                            "angle he got back, level at least (the awake pilot after an "
@@ -194,7 +196,7 @@ class GuidedPilotConfig(BlockConfigBase):
         return GuidedPilotBlock(name, self.heading_deg, self.altitude_ft, self.t_push, self.gamma_deg,
                                 self.bank_deg if self.hold_bank else None,
                                 self.rate_deg, self.bank_max_deg, self.p_max, aware=self.aware,
-                                step_size=self.step_size)
+                                k_gam=self.k_gam, step_size=self.step_size)
 
 
 @register
@@ -287,13 +289,17 @@ class RTAGeofenceConfig(_RTACommon):
     h_full: float = Field(300.0, description="Predicted distance [ft] under which the escape is applied alone.")
     horizon: float = Field(8.0, gt=0, description="Prediction horizon [s] (the roll into the orbit; the orbit "
                                                   "itself is checked as a circle).")
+    orbit_radius_factor: float = Field(1.0, ge=1.0, description="Ratio of the aircraft's steady-turn radius to "
+                                                                "the coordinated turn's at the same bank (the "
+                                                                "orbit is checked on the larger circle).")
 
     def _block(self, name: str, ctx: BuildContext):
         from testbed.rta.blocks import RTAFilterBlock
         from testbed.rta.engine import RTAConfig
 
         cfg = RTAConfig(tuple(b.backup() for b in self.backups), fence=_fence(self.zones, self.kappa, self.margin_ft),
-                        orbit=True, kappa=self.kappa, **self._common(name, ctx))
+                        orbit=True, orbit_radius_factor=self.orbit_radius_factor, kappa=self.kappa,
+                        **self._common(name, ctx))
         return RTAFilterBlock(name, cfg, compiled=self.compiled, step_size=self.step_size)
 
 

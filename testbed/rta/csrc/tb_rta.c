@@ -266,7 +266,7 @@ static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_
 #if TBR_FENCE && TBR_ORBIT
     if (fabs(x[6]) > 5.0 * TBR_PI / 180.0) {
         double cgm = cos(x[4]);
-        double R = x[3] * x[3] * (cgm * cgm) / (TBR_G * tan(fabs(x[6])));
+        double R = TBR_RFAC * x[3] * x[3] * (cgm * cgm) / (TBR_G * tan(fabs(x[6])));
         double sg = x[6] > 0 ? 1.0 : -1.0;
         double cn = x[0] - sg * R * TBR_FT * sin(x[5]), ce = x[1] + sg * R * TBR_FT * cos(x[5]);
         v = tbr_fence(cn, ce, x[2], R);
