@@ -421,7 +421,8 @@ class RTAFilter:
         if cfg.fence is not None:
             src, nz, ne = cfg.fence.c_tables()
             lines += [f"#define TBR_NZ {nz}\n#define TBR_NE {ne}\n#define TBR_FKAPPA {c_double(cfg.fence.kappa)}\n"
-                      f"#define TBR_FMARGIN {c_double(cfg.fence.margin_ft)}\n", src]
+                      f"#define TBR_FMARGIN {c_double(cfg.fence.margin_ft)}\n"
+                      f"#define TBR_FBAND {c_double(cfg.fence.band_scale)}\n", src]
         lines.append(resources.files("testbed.rta").joinpath("csrc/tb_rta.c").read_text())
         return "".join(lines)
 

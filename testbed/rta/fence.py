@@ -131,34 +131,43 @@ class Fence:
         Sharpness of the smooth extrema [1/ft].
     margin_ft : float
         Distance kept from the fence [ft] (subtracted from the composed barrier).
+    band_scale : float
+        Weight of the altitude-band terms in the composed barrier (> 0; the set where each term is >= 0 is
+        unchanged).  A fixed-wing aircraft needs far more room to turn away from a wall than to level off under
+        a ceiling, and the filter blends on one scale of predicted clearance [ft]: with ``band_scale = 3`` a 1000 ft
+        vertical clearance counts as 3000 ft, so that the blending ramp suits both.
     """
 
     zones: tuple[Zone, ...]
     kappa: float = 0.02
     margin_ft: float = 0.0
+    band_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.zones:
             raise ConfigurationError("fence: at least one zone is needed")
         if not self.kappa > 0:
             raise ConfigurationError(f"fence: kappa must be positive, got {self.kappa}")
+        if not self.band_scale > 0:
+            raise ConfigurationError(f"fence: band_scale must be positive, got {self.band_scale}")
         object.__setattr__(self, "zones", tuple(self.zones))
 
     def zone_values(self, z: Zone, north: float, east: float, h: float, radius: float = 0.0) -> list[float]:
         """The half-plane and band distances of zone ``z`` [ft], positive on the safe side (module docstring)."""
         d = [(nn * north + ne * east + off) / FT for nn, ne, off in z.edges()]
+        w = self.band_scale
         if z.kind == "keep_in":
             vals = [x - radius for x in d]
             if math.isfinite(z.floor_ft):
-                vals.append(h - z.floor_ft)
+                vals.append(w * (h - z.floor_ft))
             if math.isfinite(z.ceiling_ft):
-                vals.append(z.ceiling_ft - h)
+                vals.append(w * (z.ceiling_ft - h))
         else:
             vals = [-x - radius for x in d]
             if math.isfinite(z.floor_ft):
-                vals.append(z.floor_ft - h)
+                vals.append(w * (z.floor_ft - h))
             if math.isfinite(z.ceiling_ft):
-                vals.append(h - z.ceiling_ft)
+                vals.append(w * (h - z.ceiling_ft))
         return vals
 
     def margin(self, north: float, east: float, h: float, radius: float = 0.0) -> float:

@@ -262,10 +262,10 @@ class ZoneSpec(StrictConfig):
                     math.inf if self.ceiling_ft is None else self.ceiling_ft, self.name)
 
 
-def _fence(zones: list[ZoneSpec], kappa: float, margin_ft: float):
+def _fence(zones: list[ZoneSpec], kappa: float, margin_ft: float, band_scale: float = 1.0):
     from testbed.rta.fence import Fence
 
-    return Fence(tuple(z.zone() for z in zones), kappa=kappa, margin_ft=margin_ft)
+    return Fence(tuple(z.zone() for z in zones), kappa=kappa, margin_ft=margin_ft, band_scale=band_scale)
 
 
 def _orbit_backups() -> list[BackupSpec]:
@@ -281,6 +281,9 @@ class RTAGeofenceConfig(_RTACommon):
     zones: list[ZoneSpec] = Field(description="The zones (convex polygons with altitude bands).")
     kappa: float = Field(0.02, gt=0, description="Sharpness of the smooth extrema composing the zones [1/ft].")
     margin_ft: float = Field(0.0, ge=0, description="Distance kept from the fence [ft].")
+    band_scale: float = Field(1.0, gt=0, description="Weight of the altitude-band terms in the barrier (3: 1000 ft "
+                                                     "of vertical clearance counts as 3000 ft of predicted "
+                                                     "clearance; the safe set is unchanged).")
     backups: list[BackupSpec] = Field(default_factory=_orbit_backups,
                                       description="Escape manoeuvres (default: level orbits at 70 deg bank, left and "
                                                   "right, holding the altitude; each is checked to the end of its "
@@ -297,7 +300,8 @@ class RTAGeofenceConfig(_RTACommon):
         from testbed.rta.blocks import RTAFilterBlock
         from testbed.rta.engine import RTAConfig
 
-        cfg = RTAConfig(tuple(b.backup() for b in self.backups), fence=_fence(self.zones, self.kappa, self.margin_ft),
+        cfg = RTAConfig(tuple(b.backup() for b in self.backups), fence=_fence(self.zones, self.kappa, self.margin_ft,
+                                                                       self.band_scale),
                         orbit=True, orbit_radius_factor=self.orbit_radius_factor, kappa=self.kappa,
                         **self._common(name, ctx))
         return RTAFilterBlock(name, cfg, compiled=self.compiled, step_size=self.step_size)

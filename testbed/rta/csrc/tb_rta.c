@@ -87,8 +87,8 @@ static double tbr_fence(double north, double east, double h, double R) {
             double d = (e[0] * north + e[1] * east + e[2]) / TBR_FT;
             vals[nv++] = keep_in ? d - R : -d - R;
         }
-        if (isfinite(zr[3])) vals[nv++] = keep_in ? h - zr[3] : zr[3] - h;
-        if (isfinite(zr[4])) vals[nv++] = keep_in ? zr[4] - h : h - zr[4];
+        if (isfinite(zr[3])) vals[nv++] = TBR_FBAND * (keep_in ? h - zr[3] : zr[3] - h);
+        if (isfinite(zr[4])) vals[nv++] = TBR_FBAND * (keep_in ? zr[4] - h : h - zr[4]);
         per[z] = keep_in ? tbr_smin(vals, nv, TBR_FKAPPA) : tbr_smax(vals, nv, TBR_FKAPPA);
     }
     return tbr_smin(per, TBR_NZ, TBR_FKAPPA) - TBR_FMARGIN;
