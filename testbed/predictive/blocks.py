@@ -59,10 +59,14 @@ class PredictiveFilterBlock(BufferedBlock):
         Unit of ``h`` and of the barrier output.
     step_size : float, optional
         Block step [s].
+    bypass : bool
+        Pass the nominal command through (status 0, policy 0); the prediction
+        and the barrier are still evaluated and output (the unfiltered twin of a run).
     """
 
     def __init__(self, name: str, engine: PredictiveEngine, *, state_units: Sequence[str] | None = None,
-                 input_units: Sequence[str] | None = None, h_unit: str = "", step_size: float | None = None) -> None:
+                 input_units: Sequence[str] | None = None, h_unit: str = "", step_size: float | None = None,
+                 bypass: bool = False) -> None:
         e = engine
         su = list(state_units) if state_units is not None else [""] * e.n
         iu = list(input_units) if input_units is not None else [""] * e.m
@@ -95,6 +99,17 @@ class PredictiveFilterBlock(BufferedBlock):
             def compute() -> None:
                 io[n_in:n_in + n_out] = py(io[0:n_in])
                 dirty[0] = False
+        self.bypass = bool(bypass)
+        if self.bypass:
+            n_in, m, n = self.n_in, e.m, e.n
+            st, pol = self.n_in + e.idx["status"], self.n_in + e.idx["policy"]
+            filtered = compute
+
+            def compute() -> None:
+                filtered()
+                io[n_in:n_in + m] = io[n:n + m]
+                io[st] = 0.0
+                io[pol] = 0.0
         self._io, self._compute = io, compute
         self._st = self.n_in + e.idx["status"]
         self._pol = self.n_in + e.idx["policy"]
@@ -126,10 +141,23 @@ class PredictiveFilterBlock(BufferedBlock):
         return list(self.engine.u_min), list(self.engine.u_max)
 
     def describe(self) -> str:
-        return f"PredictiveFilterBlock {self.name!r} ({self.engine.describe()})"
+        tag = ", bypassed" if self.bypass else ""
+        return f"PredictiveFilterBlock {self.name!r} ({self.engine.describe()}{tag})"
+
+    def c_form_refusal(self) -> str | None:
+        """Why this block has no C form (None when it has one)."""
+        if self.bypass:
+            return "it is bypassed (bypass = true passes the nominal command through); export the filter itself"
+        why = getattr(self.engine, "c_form_refusal", None)
+        return why() if why is not None else None
 
     def c_form(self, *, step_size: float | None = None):
         """The engine's :class:`~testbed.native.cform.CForm` with this block's port units."""
+        from testbed.native.cform import ExportError
+
+        why = self.c_form_refusal()
+        if why:
+            raise ExportError(f"predictive filter {self.name!r} cannot be exported: {why}")
         su, iu, hu = self._units
         return self.engine.c_form(state_units=su, input_units=iu, h_unit=hu)
 
@@ -546,29 +574,38 @@ class InterventionMonitor(PythonBlock):
 
 
 class IntersectionCarsBlock(PythonBlock):
-    """Two cars on crossing straight roads (double integrators), the Breeden-Panagou intersection case.
+    """Two cars on their paths (double integrators in the path coordinates), the Breeden-Panagou intersection.
 
     Inputs ``a1, a2`` [m/s2]; outputs ``z1, z2`` [m], ``v1, v2`` [m/s], ``d``
-    (distance between the cars) and ``h = d - rho`` [m].  Exact
-    discretisation with the input held over each step.
+    (distance between the cars, ``|l1(z1) - l2(z2)|``) and ``h = d - rho`` [m].
+    Exact discretisation with the input held over each step.
 
     Parameters
     ----------
     name : str
         Block name.
-    x0 : sequence of float
-        Initial ``(z1, z2, v1, v2)``.
+    x0 : sequence of float, optional
+        Initial ``(z1, z2, v1, v2)`` (default the geometry's).
     rho : float
         Safety distance [m].
+    geometry : {"straight", "left_turn"}
+        The paths (:mod:`testbed.predictive.intersection`).
     """
 
-    def __init__(self, name: str, x0: Sequence[float] = (-40.0, -42.0, 10.0, 10.0), rho: float = 5.0,
+    def __init__(self, name: str, x0: Sequence[float] | None = None, rho: float = 5.0, geometry: str = "straight",
                  step_size: float | None = None) -> None:
+        from testbed.predictive.intersection import geometry as make_geometry
+        from testbed.predictive.intersection import separation
+
         outs = [("z1", "m"), ("z2", "m"), ("v1", "m/s"), ("v2", "m/s"), ("d", "m"), ("h", "m")]
         super().__init__(name, [("a1", "m/s2"), ("a2", "m/s2")], outs, feedthrough=False, step_size=step_size)
+        geo = make_geometry(geometry)
+        x0 = geo.x0 if x0 is None else x0
         if len(x0) != 4:
             raise ConfigurationError(f"block {name!r}: x0 must be (z1, z2, v1, v2), got {list(x0)}")
         self.x0, self.rho = [float(v) for v in x0], float(rho)
+        self.geometry = geo
+        self._sep = lambda z1, z2: separation(geo, z1, z2)
         self.x = list(self.x0)
 
     def initialize(self, t0: float) -> None:
@@ -576,7 +613,7 @@ class IntersectionCarsBlock(PythonBlock):
 
     def outputs_at(self, t, u):
         z1, z2, v1, v2 = self.x
-        d = (z1 * z1 + z2 * z2) ** 0.5
+        d = self._sep(z1, z2)
         return (z1, z2, v1, v2, d, d - self.rho)
 
     def update(self, t, h, u):

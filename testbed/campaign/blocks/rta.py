@@ -183,6 +183,8 @@ class GuidedPilotConfig(BlockConfigBase):
     rate_deg: float = Field(10.0, gt=0, description="Rate of the flight-path reference [deg/s].")
     bank_max_deg: float = Field(60.0, gt=0, lt=85, description="Largest bank of the heading hold [deg].")
     p_max: float = Field(1.0, gt=0, description="Largest roll rate [rad/s].")
+    k_gam: float = Field(1.5, gt=0, description="Flight-path gain [1/s]: n = cos(gamma)/cos(phi) + k_gam "
+                                                "(gamma_ref - gamma) V/g.")
     aware: bool = Field(False, description="Add the input rta_status: once the filter has flown the aircraft out and "
                                            "handed it back, the pilot flies on wings level holding the flight-path "
                                            "angle he got back, level at least (the awake pilot after an "
@@ -194,7 +196,7 @@ class GuidedPilotConfig(BlockConfigBase):
         return GuidedPilotBlock(name, self.heading_deg, self.altitude_ft, self.t_push, self.gamma_deg,
                                 self.bank_deg if self.hold_bank else None,
                                 self.rate_deg, self.bank_max_deg, self.p_max, aware=self.aware,
-                                step_size=self.step_size)
+                                k_gam=self.k_gam, step_size=self.step_size)
 
 
 @register
@@ -236,3 +238,83 @@ class RateMonitorConfig(BlockConfigBase):
         from testbed.rta.blocks import RateMonitorBlock
 
         return RateMonitorBlock(name, self.unit, self.tau, step_size=self.step_size)
+
+
+# ---------------------------------------------------------------------------------------------
+# geofence: keep-in and keep-out zones with altitude bands
+# ---------------------------------------------------------------------------------------------
+class ZoneSpec(StrictConfig):
+    """A convex zone (:class:`testbed.rta.fence.Zone`)."""
+
+    kind: Literal["keep_in", "keep_out"] = Field(description="Stay inside (keep_in) or outside (keep_out).")
+    vertices: list[tuple[float, float]] = Field(description="Corners [[north, east], ...] [m], convex, >= 3.")
+    floor_ft: float | None = Field(None, description="Lower end of the zone's altitude band [ft] (none: no floor).")
+    ceiling_ft: float | None = Field(None, description="Upper end of the altitude band [ft] (none: no ceiling).")
+    name: str = Field("zone", description="Name (messages).")
+
+    def zone(self):
+        import math
+
+        from testbed.rta.fence import Zone
+
+        return Zone(self.kind, tuple(tuple(v) for v in self.vertices),
+                    -math.inf if self.floor_ft is None else self.floor_ft,
+                    math.inf if self.ceiling_ft is None else self.ceiling_ft, self.name)
+
+
+def _fence(zones: list[ZoneSpec], kappa: float, margin_ft: float, band_scale: float = 1.0):
+    from testbed.rta.fence import Fence
+
+    return Fence(tuple(z.zone() for z in zones), kappa=kappa, margin_ft=margin_ft, band_scale=band_scale)
+
+
+def _orbit_backups() -> list[BackupSpec]:
+    return [BackupSpec(name="left", bank_deg=-70.0, n_pull=4.0, hold_altitude=True),
+            BackupSpec(name="right", bank_deg=70.0, n_pull=4.0, hold_altitude=True)]
+
+
+@register
+class RTAGeofenceConfig(_RTACommon):
+    """Geofence RTA: keep-in / keep-out zones with altitude bands; escapes are level orbits checked to the circle."""
+
+    kind: Literal["rta_geofence"] = "rta_geofence"
+    zones: list[ZoneSpec] = Field(description="The zones (convex polygons with altitude bands).")
+    kappa: float = Field(0.02, gt=0, description="Sharpness of the smooth extrema composing the zones [1/ft].")
+    margin_ft: float = Field(0.0, ge=0, description="Distance kept from the fence [ft].")
+    band_scale: float = Field(1.0, gt=0, description="Weight of the altitude-band terms in the barrier (3: 1000 ft "
+                                                     "of vertical clearance counts as 3000 ft of predicted "
+                                                     "clearance; the safe set is unchanged).")
+    backups: list[BackupSpec] = Field(default_factory=_orbit_backups,
+                                      description="Escape manoeuvres (default: level orbits at 70 deg bank, left and "
+                                                  "right, holding the altitude; each is checked to the end of its "
+                                                  "circle).")
+    h_on: float = Field(2000.0, description="Predicted distance [ft] under which the filter starts to act.")
+    h_full: float = Field(300.0, description="Predicted distance [ft] under which the escape is applied alone.")
+    horizon: float = Field(8.0, gt=0, description="Prediction horizon [s] (the roll into the orbit; the orbit "
+                                                  "itself is checked as a circle).")
+    orbit_radius_factor: float = Field(1.0, ge=1.0, description="Ratio of the aircraft's steady-turn radius to "
+                                                                "the coordinated turn's at the same bank (the "
+                                                                "orbit is checked on the larger circle).")
+
+    def _block(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import RTAFilterBlock
+        from testbed.rta.engine import RTAConfig
+
+        cfg = RTAConfig(tuple(b.backup() for b in self.backups), fence=_fence(self.zones, self.kappa, self.margin_ft,
+                                                                       self.band_scale),
+                        orbit=True, orbit_radius_factor=self.orbit_radius_factor, kappa=self.kappa,
+                        **self._common(name, ctx))
+        return RTAFilterBlock(name, cfg, compiled=self.compiled, step_size=self.step_size)
+
+
+@register
+class FenceMonitorConfig(BlockConfigBase):
+    """Distance to a geofence [ft], exact (inputs lat, lon [deg], h [ft]; outputs distance, horizontal, north, east)."""
+
+    kind: Literal["fence_monitor"] = "fence_monitor"
+    zones: list[ZoneSpec] = Field(description="The zones (as the filter's).")
+
+    def build(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import FenceMonitorBlock
+
+        return FenceMonitorBlock(name, _fence(self.zones, 0.02, 0.0), step_size=self.step_size)

@@ -87,8 +87,8 @@ static double tbr_fence(double north, double east, double h, double R) {
             double d = (e[0] * north + e[1] * east + e[2]) / TBR_FT;
             vals[nv++] = keep_in ? d - R : -d - R;
         }
-        if (isfinite(zr[3])) vals[nv++] = keep_in ? h - zr[3] : zr[3] - h;
-        if (isfinite(zr[4])) vals[nv++] = keep_in ? zr[4] - h : h - zr[4];
+        if (isfinite(zr[3])) vals[nv++] = TBR_FBAND * (keep_in ? h - zr[3] : zr[3] - h);
+        if (isfinite(zr[4])) vals[nv++] = TBR_FBAND * (keep_in ? zr[4] - h : h - zr[4]);
         per[z] = keep_in ? tbr_smin(vals, nv, TBR_FKAPPA) : tbr_smax(vals, nv, TBR_FKAPPA);
     }
     return tbr_smin(per, TBR_NZ, TBR_FKAPPA) - TBR_FMARGIN;
@@ -276,7 +276,7 @@ static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_
 #if TBR_FENCE && TBR_ORBIT
     if (fabs(x[6]) > 5.0 * TBR_PI / 180.0) {
         double cgm = cos(x[4]);
-        double R = x[3] * x[3] * (cgm * cgm) / (TBR_G * tan(fabs(x[6])));
+        double R = TBR_RFAC * x[3] * x[3] * (cgm * cgm) / (TBR_G * tan(fabs(x[6])));
         double sg = x[6] > 0 ? 1.0 : -1.0;
         double cn = x[0] - sg * R * TBR_FT * sin(x[5]), ce = x[1] + sg * R * TBR_FT * cos(x[5]);
         v = tbr_fence(cn, ce, x[2], R);
