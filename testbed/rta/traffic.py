@@ -57,12 +57,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from testbed.core.block import PythonBlock
+from testbed.core.block import Port, PythonBlock
 from testbed.core.errors import ConfigurationError
+from testbed.rta.blocks import RTAFilterBlock
 from testbed.rta.engine import STATE_INPUTS, TRAFFIC_FIELDS
 from testbed.rta.terrain import map_constants
 
-__all__ = ["ENCOUNTERS", "SeparationMonitorBlock", "TrafficLinkBlock", "encounter_ics", "lat_lon_of"]
+__all__ = ["ENCOUNTERS", "CollisionFilterBlock", "SeparationMonitorBlock", "TrafficLinkBlock", "collision_blocks",
+           "encounter_ics", "group_traffic_ports", "lat_lon_of", "ring_ics"]
 
 FT = 0.3048
 KT = 1.6878098571  #: ft/s per knot
@@ -75,16 +77,18 @@ class TrafficLinkBlock(PythonBlock):
 
     Inputs per aircraft ``a`` (``aircraft``): ``<a>_<field>`` for the fields of
     :data:`~testbed.rta.engine.STATE_INPUTS`, and ``<a>_status``, ``<a>_backup`` (its filter's outputs).  Outputs
-    per aircraft, in the order of :data:`~testbed.rta.engine.TRAFFIC_FIELDS` (the filters' ``t<j>_<field>``): the
-    state of the newest delivered sample, ``<a>_age`` [s] (the time since that sample was taken) and
-    ``<a>_intent`` (the backup its filter flies, -1 while that filter passes its pilot through: ``backup`` if
-    ``status != 0``).  Samples are taken at the communication points ``t >= t0 + m period``; one taken at
-    ``t_s`` is delivered from the first point ``t >= t_s + latency`` on (the latency is rounded up to the
-    communication step; the ``age`` output is the exact figure).  Before the first delivery the outputs are the
-    sample of ``t0`` (the traffic picture at the start is known), with its age.  The states pass with direct
-    feedthrough (with ``latency = 0`` a sample is delivered at once; they are plant outputs, so they close no
-    algebraic loop); the intents, outputs of the filters that read this link, never do: an intent sampled at
-    ``t_s`` is delivered at the first point after ``t_s`` that is at least ``t_s + latency``.
+    per aircraft: the vector ``<a>`` of :data:`~testbed.rta.engine.TRAFFIC_FIELDS` (a filter's ``t<j>`` input,
+    :class:`CollisionFilterBlock`: one connection per pair instead of eleven, which the master's step loop sets in
+    one call), holding the state of the newest delivered sample, its age [s] (the time since that sample was taken)
+    and the intent (the backup its filter flies, -1 while that filter passes its pilot through: ``backup`` if
+    ``status != 0``); and ``<a>_age`` again as a scalar (for records and criteria). Samples are taken at the
+    communication points ``t >= t0 + m period``; one taken at ``t_s`` is delivered from the first point ``t >= t_s +
+    latency`` on (the latency is rounded up to the communication step; the ``age`` output is the exact figure).
+    Before the first delivery the outputs are the sample of ``t0`` (the traffic picture at the start is known), with
+    its age.  The states pass with direct feedthrough (with ``latency = 0`` a sample is delivered at once; they are
+    plant outputs, so they close no algebraic loop); the intents, outputs of the filters that read this link, never
+    do: an intent sampled at ``t_s`` is delivered at the first point after ``t_s`` that is at least ``t_s +
+    latency``.
 
     Parameters
     ----------
@@ -109,20 +113,21 @@ class TrafficLinkBlock(PythonBlock):
         nf = len(_FIELDS)
         ins = [p for a in aircraft for p in [(f"{a}_{f}", u) for f, u in _FIELDS]
                + [(f"{a}_status", ""), (f"{a}_backup", "")]]
-        outs = [p for a in aircraft for p in [(f"{a}_{f}", u) for f, u in _FIELDS]
-                + [(f"{a}_age", "s"), (f"{a}_intent", "")]]
+        ntf = len(TRAFFIC_FIELDS)
+        outs = [p for a in aircraft for p in (Port(a, "", shape=(ntf,), description="the delivered traffic record: "
+                                                   + ", ".join(TRAFFIC_FIELDS)), Port(f"{a}_age", "s"))]
         super().__init__(name, ins, outs, feedthrough=True, step_size=step_size)
         self.aircraft, self.period, self.latency = aircraft, float(period), float(latency)
         self._nf = nf
         self._state_in = [i * (nf + 2) + k for i in range(len(aircraft)) for k in range(nf)]
 
     def output_dependencies(self) -> dict[int, tuple[int, ...]]:
+        # the record's state and age follow the state inputs at once; its intent element is always an earlier sample
         nf, deps = self._nf, {}
         for i in range(len(self.aircraft)):
             own = tuple(i * (nf + 2) + k for k in range(nf))
-            for k in range(nf + 1):
-                deps[i * (nf + 2) + k] = own
-            deps[i * (nf + 2) + nf + 1] = ()
+            deps[2 * i] = own
+            deps[2 * i + 1] = own
         return deps
 
     def initialize(self, t0: float) -> None:
@@ -149,10 +154,10 @@ class TrafficLinkBlock(PythonBlock):
         while self._intents and self._intents[0][0] < t - eps and self._intents[0][0] + self.latency <= t + eps:
             self._intent = self._intents.popleft()[1]
         ts, vals = self._held
-        nf, out = self._nf, []
+        nf, out, age = self._nf, [], t - ts
         for i in range(len(self.aircraft)):
             out += vals[i * nf: (i + 1) * nf]
-            out += [t - ts, self._intent[i]]
+            out += [age, self._intent[i], age]
         self._last = (t, out)
         return out
 
@@ -161,6 +166,33 @@ class TrafficLinkBlock(PythonBlock):
             nf = self._nf
             self._intents.append((t, [u[i * (nf + 2) + nf + 1] if u[i * (nf + 2) + nf] != 0.0 else -1.0
                                       for i in range(len(self.aircraft))]))
+
+
+def group_traffic_ports(block: PythonBlock, n_traffic: int) -> None:
+    """Regroup a block's scalar inputs ``t<j>_<field>`` (:data:`~testbed.rta.engine.TRAFFIC_FIELDS`, the last
+    ``n_traffic * len(TRAFFIC_FIELDS)`` inputs) into one vector port ``t<j>`` per other aircraft.  The flat input
+    list (``block.u``) and its order are unchanged: only the ports that address it are."""
+    ntf = len(TRAFFIC_FIELDS)
+    k = len(block.inputs) - n_traffic * ntf
+    names = [p.name for p in block.inputs[k:]]
+    if names != [f"t{j + 1}_{f}" for j in range(n_traffic) for f in TRAFFIC_FIELDS]:
+        raise ConfigurationError(f"block {block.name!r}: its last inputs are not the traffic fields t<j>_<field>")
+    ports = list(block.inputs[:k]) + [Port(f"t{j + 1}", "", shape=(ntf,), description="traffic record of other "
+                                           f"aircraft {j + 1}: " + ", ".join(TRAFFIC_FIELDS))
+                                      for j in range(n_traffic)]
+    block.inputs = tuple(ports)
+    block._in_index = {p.name: i for i, p in enumerate(ports)}
+    block.input_offsets = tuple(sum(p.size for p in ports[:i]) for i in range(len(ports)))
+
+
+class CollisionFilterBlock(RTAFilterBlock):
+    """An :class:`~testbed.rta.blocks.RTAFilterBlock` whose traffic inputs are one vector port ``t<j>`` per other
+    aircraft (the record of :class:`TrafficLinkBlock`, in :data:`~testbed.rta.engine.TRAFFIC_FIELDS` order); the
+    same filter, the same C step, fewer connections."""
+
+    def __init__(self, name: str, config, *, compiled: bool | str = "auto", step_size: float | None = None) -> None:
+        super().__init__(name, config, compiled=compiled, step_size=step_size)
+        group_traffic_ports(self, config.n_traffic)
 
 
 class SeparationMonitorBlock(PythonBlock):
@@ -319,8 +351,7 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
                   f"{a}.accelerations/Nz -> loops_{a}.nz", f"{a}.velocities/p-rad_sec -> loops_{a}.p",
                   f"loops_{a}.elevator -> {a}.fcs/elevator-cmd-norm", f"loops_{a}.aileron -> {a}.fcs/aileron-cmd-norm"]
         conns += [f"ca_{a}.status -> link.{a}_status", f"ca_{a}.backup -> link.{a}_backup"]
-        for j, o in enumerate(others):
-            conns += [f"link.{o}_{f} -> ca_{a}.t{j + 1}_{f}" for f in TRAFFIC_FIELDS]
+        conns += [f"link.{o} -> ca_{a}.t{j + 1}" for j, o in enumerate(others)]
     blocks["link"] = {"kind": "traffic_link", "aircraft": names, "period": period, "latency": latency}
     blocks["sep"] = {"kind": "separation_monitor", "aircraft": names}
     return blocks, conns

@@ -144,7 +144,7 @@ def run() -> dict:
         w0 = np.concatenate([Xs.ravel(order="F"), Us.ravel(order="F")])
     pcbf_us = float(np.median(pcbf))
     nmpc_us = float(np.median(nmpc_t))
-    return {
+    return _collision_rtf() | {
         "pcbf_us": pcbf_us,
         "nmpc_us": nmpc_us,
         "ratio": nmpc_us / pcbf_us,
@@ -169,3 +169,77 @@ if __name__ == "__main__":
     import json
 
     print(json.dumps(run()))
+
+
+def _collision_diagram(n: int, stop: float, bypass: bool, tmp: str):
+    """The diagram of ``n`` F-16s converging on one point, each with its collision-avoidance filter."""
+    import json
+    from pathlib import Path
+
+    from testbed.campaign.execute import build_diagram
+    from testbed.campaign.spec import load_campaign
+    from testbed.rta.traffic import collision_blocks, ring_ics
+
+    names = [f"a{i + 1}" for i in range(n)]
+    blocks, conns = collision_blocks(names, filter_fields={"bypass": bypass})
+    for a, ic in ring_ics(names, radius_ft=15000.0).items():
+        blocks[a]["ic"] = ic
+        blocks[f"pilot_{a}"]["heading_deg"] = ic["ic/psi-true-deg"]
+    cfg = {"campaign": {"name": f"collision_{n}"}, "simulation": {"stop_time": stop, "rate_hz": 120},
+           "blocks": blocks, "connections": conns}
+    path = Path(tmp) / f"collision_{n}_{int(bypass)}.json"
+    path.write_text(json.dumps(cfg))
+    d, model = build_diagram(load_campaign(path).runs[0])
+    return d, model.simulation.h, names
+
+
+def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
+    """Real-time factor of ``n`` JSBSim F-16s with their filters (one process, one core): the ring of
+    :func:`testbed.rta.traffic.ring_ics` (all converging on the centre, 15 000 ft away, at 450 kt: the conflict
+    at 17-20 s), 120 Hz, ``stop`` seconds; and for context the same diagram with every filter bypassed (JSBSim,
+    pilots, inner loops, link and master alone), the filters' in-C step time (median and mean: the conflict costs
+    more, every other aircraft then predicted on its broadcast escape) with their share of the wall time, and a bare
+    JSBSim F-16 step with the share of the wall time eight of them would take."""
+    import tempfile
+
+    import jsbsim
+
+    from testbed.core.simulator import Simulator
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for bypass in (False, True):
+            d, h, names = _collision_diagram(n, stop, bypass, tmp)
+            sim = Simulator(d, step_size=h)
+            t0 = time.perf_counter()
+            res = sim.run(stop)
+            wall = time.perf_counter() - t0
+            key = f"collision_{n}_bypassed_realtime_factor" if bypass else f"collision_{n}_realtime_factor"
+            out[key] = stop / wall
+            if not bypass:
+                solve = np.concatenate([res[f"ca_{a}.solve_time"] for a in names])
+                out[f"collision_{n}_filter_step_us_median"] = float(np.median(solve) * 1e6)
+                out[f"collision_{n}_filter_step_us_mean"] = float(np.mean(solve) * 1e6)
+                out[f"collision_{n}_filter_share_of_wall"] = float(np.sum(solve)) / wall
+                out[f"collision_{n}_min_separation_ft"] = float(np.min(res["sep.min"]))
+                out[f"collision_{n}_infeasible_steps"] = int(sum(np.sum(res[f"ca_{a}.status"] == 2) for a in names))
+                out[f"collision_{n}_engine"] = d.blocks[f"ca_{names[0]}"].engine.engine
+            else:
+                out[f"collision_{n}_bypassed_min_separation_ft"] = float(np.min(res["sep.min"]))
+    fdm = jsbsim.FGFDMExec(None)
+    fdm.set_debug_level(0)
+    fdm.load_model("f16")
+    for k, v in {"ic/h-sl-ft": 10000.0, "ic/vt-kts": 450.0}.items():
+        fdm[k] = v
+    fdm.run_ic()
+    fdm["propulsion/set-running"] = -1
+    for _ in range(120):
+        fdm.run()
+    t0 = time.perf_counter()
+    for _ in range(2400):
+        fdm.run()
+    out["jsbsim_f16_step_us"] = (time.perf_counter() - t0) / 2400 * 1e6
+    out[f"collision_{n}_jsbsim_share_of_wall"] = (n * out["jsbsim_f16_step_us"] * 1e-6 * 120.0
+                                                  * out[f"collision_{n}_realtime_factor"])
+    return out

@@ -1,6 +1,7 @@
 """Block kinds of multi-aircraft collision avoidance (:mod:`testbed.rta.traffic`, issue 14 item 3).
 
-* ``rta_collision``: a run-time assurance filter per aircraft that keeps a separation radius from the others:
+* ``rta_collision``: a run-time assurance filter per aircraft (inputs: its state, its pilot's command and one
+  vector ``t<j>`` per other aircraft, the record the traffic link delivers) that keeps a separation radius:
   escape predictions (level turns right and left, a wings-level climb) against every other aircraft's predicted
   path, distance-based or time-to-collision-based barrier, the pilot's command blended with the best escape at the
   last moment and handed back when it clears; ``bypass = true`` makes it an aircraft that ignores the others
@@ -30,10 +31,13 @@ def _collision_backups() -> list[BackupSpec]:
 class _PassThrough(PythonBlock):
     """An aircraft that ignores the others: the pilot's command to the output, and nothing else."""
 
-    def __init__(self, name: str, input_names, input_units, step_size=None) -> None:
+    def __init__(self, name: str, input_names, input_units, n_traffic: int, step_size=None) -> None:
+        from testbed.rta.traffic import group_traffic_ports
+
         super().__init__(name, list(zip(input_names, input_units)),
                          [("n_cmd", ""), ("p_cmd", "rad/s"), ("status", ""), ("backup", "")], feedthrough=True,
                          step_size=step_size)
+        group_traffic_ports(self, n_traffic)
         self._i = (input_names.index("n_cmd_nom"), input_names.index("p_cmd_nom"))
 
     def output_dependencies(self) -> dict[int, tuple[int, ...]]:
@@ -96,13 +100,13 @@ class RTACollisionConfig(_RTACommon):
             from testbed.rta.engine import RTAFilter
 
             ref = RTAFilter(self._config(name, ctx), compiled=False)
-            return _PassThrough(name, ref.input_names, ref.input_units, step_size=self.step_size)
+            return _PassThrough(name, ref.input_names, ref.input_units, self.n_traffic, step_size=self.step_size)
         return super().build(name, ctx)
 
     def _block(self, name: str, ctx: BuildContext):
-        from testbed.rta.blocks import RTAFilterBlock
+        from testbed.rta.traffic import CollisionFilterBlock
 
-        return RTAFilterBlock(name, self._config(name, ctx), compiled=self.compiled, step_size=self.step_size)
+        return CollisionFilterBlock(name, self._config(name, ctx), compiled=self.compiled, step_size=self.step_size)
 
     def filter_signals(self, name: str) -> dict | None:
         return None if self.bypass else super().filter_signals(name)
