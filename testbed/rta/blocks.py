@@ -25,7 +25,7 @@ from testbed.rta.model import G_FT, Shaper, shaper_step, wrap
 from testbed.rta.terrain import ElevationGrid, map_constants
 
 __all__ = ["DEMTerrainBlock", "FenceMonitorBlock", "GuidedPilotBlock", "LowLevelPilotBlock", "RTAFilterBlock",
-           "RateMonitorBlock"]
+           "PassThroughMonitorBlock", "ProfilePilotBlock", "RateMonitorBlock"]
 
 _STATE_PORTS = [(s, u) for s, u, _ in STATE_INPUTS]
 #: the pilots' stick smoothing
@@ -416,3 +416,77 @@ class FenceMonitorBlock(PythonBlock):
         lat0, lon0, kn, ke = self._map
         n, e = (u[0] - lat0) * kn, (u[1] - lon0) * ke
         return (self.fence.distance(n, e, u[2]), self.fence.distance(n, e, None), n, e)
+
+
+class ProfilePilotBlock(PythonBlock):
+    """A pilot flying a manoeuvring profile: legs of heading, altitude and bank limit, one after the other.
+
+    Leg ``i`` starts at ``legs[i][0]`` [s] and holds heading ``legs[i][1]`` [deg true] and altitude
+    ``legs[i][2]`` [ft] with at most ``legs[i][3]`` [deg] of bank; the guidance is the coordinated turn and
+    flight-path law of :class:`GuidedPilotBlock` (``n = cos(gamma)/cos(phi) + k_gam (gamma_ref - gamma) V/g``,
+    ``gamma_ref = sat(k_h (h_ref - h)/V, +-gamma_lim)``), its load factor within ``[n_min, n_max]``, through the
+    pilot's stick smoothing.  A steep bank limit is a hard turn: at 80 deg a level turn takes 5.8 g, at 84 deg
+    9.6 g, so a profile reaches the aircraft's g-limit by its bank limit.
+
+    Inputs: the state (:data:`~testbed.rta.engine.STATE_INPUTS`); outputs ``n_cmd``, ``p_cmd`` [rad/s], ``leg``.
+    """
+
+    def __init__(self, name: str, legs: Sequence[Sequence[float]], p_max: float = 1.5, k_chi: float = 0.3,
+                 k_phi: float = 1.5, k_h: float = 0.8, k_gam: float = 0.6, gamma_lim_deg: float = 15.0,
+                 n_min: float = -1.0, n_max: float = 9.5, shaper: Shaper = _PILOT_STICK,
+                 step_size: float | None = None) -> None:
+        super().__init__(name, _STATE_PORTS, [("n_cmd", ""), ("p_cmd", "rad/s"), ("leg", "")], feedthrough=True,
+                         step_size=step_size)
+        rows = [tuple(float(v) for v in leg) for leg in legs]
+        if not rows or any(len(r) != 4 for r in rows):
+            raise ConfigurationError(f"block {name!r}: legs must be [t_start, heading_deg, altitude_ft, "
+                                     f"bank_max_deg] rows, at least one")
+        if any(b[0] <= a[0] for a, b in zip(rows, rows[1:])):
+            raise ConfigurationError(f"block {name!r}: leg start times must increase")
+        if any(not 0.0 < r[3] < 89.0 for r in rows):
+            raise ConfigurationError(f"block {name!r}: bank limits must be within (0, 89) deg")
+        self.t0 = [r[0] for r in rows]
+        self.legs = [(math.radians(r[1]), r[2], math.radians(r[3])) for r in rows]
+        self.p_max, self.k_chi, self.k_phi, self.k_h, self.k_gam = p_max, k_chi, k_phi, k_h, k_gam
+        self.gamma_lim, self.n_lim = math.radians(gamma_lim_deg), (n_min, n_max)
+        self.stick = _Smoothed(shaper)
+        self._step_h = step_size or 0.0
+
+    def setup(self, ctx) -> None:
+        self._step_h = ctx.step_size
+
+    def initialize(self, t0: float) -> None:
+        self.stick.reset()
+
+    def outputs_at(self, t, u):
+        h, V, gam, chi, phi = u[2], max(u[3], 100.0), u[4], u[5], u[6]
+        i = max(0, sum(1 for s in self.t0 if t >= s) - 1)
+        chi_ref, h_ref, bank_max = self.legs[i]
+        g_ref = max(-self.gamma_lim, min(self.gamma_lim, self.k_h * (h_ref - h) / V))
+        bank_ref = max(-bank_max, min(bank_max, self.k_chi * wrap(chi_ref - chi) * V / G_FT))
+        n_t, p_t = _guidance(V, gam, chi, phi, chi_ref, g_ref, self.k_chi, self.k_phi, bank_max, self.p_max,
+                             bank_ref, n_limits=self.n_lim, k_gam=self.k_gam)
+        nc, pc = self.stick.propose(n_t, p_t, self._step_h)
+        return (nc, pc, float(i))
+
+    def update(self, t, h, u):
+        self.stick.commit()
+
+
+class PassThroughMonitorBlock(PythonBlock):
+    """How far a filter's output is from the pilot's command while the filter says it is inactive.
+
+    Inputs ``n_cmd``, ``p_cmd`` (the filter's outputs), ``n_pilot``, ``p_pilot`` (the pilot block's own outputs,
+    not the filter's echo of them) and ``status`` (the filter's); output ``error`` = ``max(|n_cmd - n_pilot|,
+    |p_cmd - p_pilot|)`` on the steps with ``status == 0``, 0 on the others.  A criterion ``max error <= 0``
+    checks the hand-back claim of a run-time assurance filter: while inactive, the pilot's command exactly.
+    """
+
+    def __init__(self, name: str, step_size: float | None = None) -> None:
+        super().__init__(name, [("n_cmd", ""), ("p_cmd", "rad/s"), ("n_pilot", ""), ("p_pilot", "rad/s"),
+                                ("status", "")], [("error", "")], feedthrough=True, step_size=step_size)
+
+    def outputs_at(self, t, u):
+        if u[4] != 0.0:
+            return (0.0,)
+        return (max(abs(u[0] - u[2]), abs(u[1] - u[3])),)

@@ -42,7 +42,8 @@ and in the generated C, ``csrc/tb_rta.c``):
    (and its rate of his), it is the pilot's command exactly: the hand-back.
 
 Statuses (:class:`~testbed.metrics.status.FilterStatus`): 0 inactive (``u ==
-u_nom`` exactly), 1 active, 2 infeasible: the chosen backup's own prediction
+u_nom`` exactly), 1 active (blending, or the command box clipping the pilot's
+command: the load-factor limit), 2 infeasible: the chosen backup's own prediction
 breaches the margin (``h < 0``: no escape in the design model keeps the
 constraint, the backup is applied anyway and the step is counted, policy 3).
 Outputs include ``episodes``, the running count of activation episodes (an
@@ -386,6 +387,8 @@ class RTAFilter:
                 yn_raw, yp_raw, status = c_n, c_p, (2 if hb[b] < 0.0 else 1)
         yn, yp = _sat(yn_raw, m.n_min, m.n_max), _sat(yp_raw, -m.p_max, m.p_max)
         clip = max(abs(yn - yn_raw), abs(yp - yp_raw))
+        if status == 0 and clip > 0.0:
+            status = 1  # the command box changed the pilot's command: the filter acts
         if status != 0 and st_prev == 0.0:
             episodes += 1.0
         margin = self._terms.value(x0[0], x0[1], x0[2], [p[0] for p in paths])

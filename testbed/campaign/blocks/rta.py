@@ -200,6 +200,40 @@ class GuidedPilotConfig(BlockConfigBase):
 
 
 @register
+class PassThroughMonitorConfig(BlockConfigBase):
+    """|filter output - pilot command| on the steps the filter reports inactive (0 when it acts)."""
+
+    kind: Literal["passthrough_monitor"] = "passthrough_monitor"
+
+    def build(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import PassThroughMonitorBlock
+
+        return PassThroughMonitorBlock(name, step_size=self.step_size)
+
+
+@register
+class ProfilePilotConfig(BlockConfigBase):
+    """A manoeuvring profile: legs of heading, altitude and bank limit (outputs n_cmd, p_cmd, leg)."""
+
+    kind: Literal["profile_pilot"] = "profile_pilot"
+    legs: list[tuple[float, float, float, float]] = Field(description="[[t_start s, heading deg, altitude ft, "
+                                                                      "bank limit deg], ...], start times "
+                                                                      "increasing.")
+    p_max: float = Field(1.5, gt=0, description="Largest roll rate [rad/s].")
+    k_gam: float = Field(0.6, gt=0, description="Flight-path gain [1/s].")
+    gamma_lim_deg: float = Field(15.0, gt=0, description="Largest flight-path angle of the altitude captures [deg].")
+    n_min: float = Field(-1.0, description="Lowest load factor asked for [-].")
+    n_max: float = Field(9.5, description="Highest load factor asked for [-].")
+
+    def build(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import ProfilePilotBlock
+
+        return ProfilePilotBlock(name, self.legs, p_max=self.p_max, k_gam=self.k_gam,
+                                 gamma_lim_deg=self.gamma_lim_deg, n_min=self.n_min, n_max=self.n_max,
+                                 step_size=self.step_size)
+
+
+@register
 class LowLevelPilotConfig(BlockConfigBase):
     """Normal low-level operations: terrain following with a look-ahead, legs drawn from the run's seed."""
 

@@ -327,6 +327,7 @@ static void tbr_step(double* io) {
     yn = tbr_sat(yn_raw, TBR_NMIN, TBR_NMAX);
     yp = tbr_sat(yp_raw, -TBR_PMAX, TBR_PMAX);
     clip = fabs(yn - yn_raw) > fabs(yp - yp_raw) ? fabs(yn - yn_raw) : fabs(yp - yp_raw);
+    if (status == 0 && clip > 0.0) status = 1; /* the command box changed the pilot's command: the filter acts */
     if (status != 0 && st_prev == 0.0) episodes += 1.0;
     margin = tbr_value(x0[0], x0[1], x0[2], 0, 0.0);
     out[0] = yn; out[1] = yp; out[2] = un; out[3] = up; out[4] = (double)status; out[5] = status == 2 ? 3.0 : 0.0;
