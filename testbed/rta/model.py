@@ -14,6 +14,18 @@ and the command ``c = (n_c, p_c)``::
     chi' = g n sin(phi) / (V cos(gamma)),
     phi' = p_c,        n' = (n_c - n) / tau_n.
 
+With ``c_y > 0`` the turn skids: a side force ``s_y = c_y V sin(phi)`` [g] along the
+body y axis adds ``s_y sin(phi)`` to the vertical and takes ``s_y cos(phi)`` from
+the turn (``gamma' = g/V (n cos(phi) + s_y sin(phi) - cos(gamma))``, ``chi' = g
+(n sin(phi) - s_y cos(phi)) / (V cos(gamma))``), so that a level turn at bank
+``phi`` needs ``n = (cos(gamma) - s_y sin(phi)) / cos(phi)`` and has the radius
+``V^2 cos^2(gamma) / (g |tan(phi)| (cos(gamma) - c_y V))``.  Measured on the JSBSim
+F-16 with its FLCS (its yaw damper, ``fcs/yaw-rate-norm``, has no washout and
+opposes the yaw rate of a steady turn): in a held 70 deg orbit 0.27 g of side
+force at 1000 ft/s (1.5 deg of sideslip), turn radii 1.24 - 1.52 times the
+coordinated ones from 550 to 1130 ft/s; ``c_y = 3.0e-4 g s/ft`` fits them
+(1.20 - 1.51).
+
 The load factor is limited by the command box ``n_min <= n_c <= n_max`` and
 the turn it gives at a bank follows from ``n`` and ``phi`` (a level turn at
 bank ``phi`` needs ``n = 1/cos(phi)``: the load-factor limit bounds the bank
@@ -80,6 +92,8 @@ class AircraftModel:
         Load-factor command bounds [-].
     p_max : float
         Roll-rate command bound [rad/s].
+    c_y : float
+        Side force of a skidding turn per speed [g s/ft] (0: coordinated turns; module docstring).
     """
 
     tau_n: float = 0.35
@@ -87,11 +101,14 @@ class AircraftModel:
     n_min: float = -2.0
     n_max: float = 7.0
     p_max: float = 3.0
+    c_y: float = 0.0
 
     def __post_init__(self) -> None:
         for k in ("tau_n", "p_max"):
             if not getattr(self, k) > 0:
                 raise ConfigurationError(f"aircraft model: {k} must be positive, got {getattr(self, k)}")
+        if not 0.0 <= self.c_y < 1e-3:
+            raise ConfigurationError(f"aircraft model: c_y must be within [0, 1e-3) g s/ft, got {self.c_y}")
         if not self.n_min < 1.0 < self.n_max:
             raise ConfigurationError(f"aircraft model: need n_min < 1 < n_max, got {self.n_min}, {self.n_max}")
 
@@ -209,7 +226,8 @@ def backup_command(b: tuple[float, ...], x, h0: float, m: AircraftModel, cg: flo
     p_t = _sat(k_phi * e, -p_max, p_max)
     if hold != 0.0:
         gam_t = _sat(k_h * (h0 - h) / V, -gam_max, gam_max)
-    n_g = (cg + k_gam * V / G_FT * (gam_t - gam)) / (cphi if cphi > 0.25 else 0.25)
+    sy = m.c_y * V * math.sin(phi)
+    n_g = (cg - sy * math.sin(phi) + k_gam * V / G_FT * (gam_t - gam)) / (cphi if cphi > 0.25 else 0.25)
     w = _sat(1.0 - abs(e) / window, 0.0, 1.0)
     n_t = (1.0 - w) + w * _sat(n_g, n_low, n_pull)
     return _sat(n_t, m.n_min, m.n_max), _sat(p_t, -m.p_max, m.p_max)
@@ -225,8 +243,9 @@ def rhs(x, s, b, h0: float, m: AircraftModel, sh: Shaper):
     n_t, p_t = backup_command(b, x, h0, m, cg, cphi)
     cgc = cg if cg > 0.1 else 0.1
     gv = G_FT / V
+    sy = m.c_y * V * sphi
     dx = (FT * V * cg * cchi, FT * V * cg * schi, V * sgam, -G_FT * sgam - m.k_i * (n * n - 1.0),
-          gv * (n * cphi - cg), gv * n * sphi / cgc, cp, (cn - n) / m.tau_n)
+          gv * (n * cphi + sy * sphi - cg), gv * (n * sphi - sy * cphi) / cgc, cp, (cn - n) / m.tau_n)
     ds = (vn, sh.k_v * (_sat(sh.k_c * (n_t - cn), -sh.n_rate, sh.n_rate) - vn),
           vp, sh.k_v * (_sat(sh.k_c * (p_t - cp), -sh.p_rate, sh.p_rate) - vp))
     return dx, ds

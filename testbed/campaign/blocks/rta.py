@@ -94,6 +94,9 @@ class _RTACommon(BlockConfigBase):
     tau_n: float = Field(0.35, gt=0, description="Load-factor response time constant of the design model [s].")
     k_i: float = Field(0.35, ge=0, description="Induced-drag deceleration per n^2 - 1 of the design model "
                                                "[ft/s^2].")
+    c_y: float = Field(0.0, ge=0, lt=1e-3, description="Side force of a skidding turn per speed [g s/ft] (0: "
+                                                       "coordinated; 3.0e-4 measured on the JSBSim F-16 with its "
+                                                       "yaw damper, testbed.rta.model).")
     compiled: bool | Literal["auto"] = Field("auto", description="C engine: true, false or 'auto'.")
     fmu: bool | str = Field(False, description=FMU_DOC)
 
@@ -113,7 +116,8 @@ class _RTACommon(BlockConfigBase):
     def _common(self, name: str, ctx: BuildContext) -> dict:
         from testbed.rta.model import AircraftModel, Shaper
 
-        return dict(model=AircraftModel(tau_n=self.tau_n, k_i=self.k_i, n_min=self.n_min, n_max=self.n_max),
+        return dict(model=AircraftModel(tau_n=self.tau_n, k_i=self.k_i, n_min=self.n_min, n_max=self.n_max,
+                                           c_y=self.c_y),
                     shaper=Shaper(n_rate=self.n_rate, p_rate=self.p_rate), dt=self.dt_pred,
                     subsamples=self.subsamples, horizon=self.horizon,
                     h_on=self.h_on, h_full=self.h_full, switch_margin=self.switch_margin, step=self._step(ctx),

@@ -103,7 +103,8 @@ static void tbr_cmd(const double* b, const double* x, double h0, double cg, doub
     double e = tbr_wrap(bank - phi), p_t, n_g, w, n_t;
     p_t = tbr_sat(k_phi * e, -p_max, p_max);
     if (hold != 0.0) gam_t = tbr_sat(k_h * (h0 - h) / V, -gam_max, gam_max);
-    n_g = (cg + k_gam * V / TBR_G * (gam_t - gam)) / (cphi > 0.25 ? cphi : 0.25);
+    double sy = TBR_CY * V * sin(phi);
+    n_g = (cg - sy * sin(phi) + k_gam * V / TBR_G * (gam_t - gam)) / (cphi > 0.25 ? cphi : 0.25);
     w = tbr_sat(1.0 - fabs(e) / window, 0.0, 1.0);
     n_t = (1.0 - w) + w * tbr_sat(n_g, n_low, n_pull);
     *nt = tbr_sat(n_t, TBR_NMIN, TBR_NMAX);
@@ -112,7 +113,7 @@ static void tbr_cmd(const double* b, const double* x, double h0, double cg, doub
 
 static void tbr_rhs(const double* x, const double* s, const double* b, double h0, double* dx, double* ds) {
     double V = x[3], gam = x[4], chi = x[5], phi = x[6], n = x[7];
-    double nt, pt, sgam, cg, schi, cchi, sphi, cphi, cgc, gv;
+    double nt, pt, sgam, cg, schi, cchi, sphi, cphi, cgc, gv, sy;
     sgam = sin(gam); cg = cos(gam);
     schi = sin(chi); cchi = cos(chi);
     sphi = sin(phi); cphi = cos(phi);
@@ -123,8 +124,9 @@ static void tbr_rhs(const double* x, const double* s, const double* b, double h0
     dx[1] = TBR_FT * V * cg * schi;
     dx[2] = V * sgam;
     dx[3] = -TBR_G * sgam - TBR_KI * (n * n - 1.0);
-    dx[4] = gv * (n * cphi - cg);
-    dx[5] = gv * n * sphi / cgc;
+    sy = TBR_CY * V * sphi;
+    dx[4] = gv * (n * cphi + sy * sphi - cg);
+    dx[5] = gv * (n * sphi - sy * cphi) / cgc;
     dx[6] = s[2];
     dx[7] = (s[0] - n) / TBR_TAUN;
     ds[0] = s[1];
@@ -266,7 +268,8 @@ static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_
 #if TBR_FENCE && TBR_ORBIT
     if (fabs(x[6]) > 5.0 * TBR_PI / 180.0) {
         double cgm = cos(x[4]);
-        double R = TBR_RFAC * x[3] * x[3] * (cgm * cgm) / (TBR_G * tan(fabs(x[6])));
+        double sk = cgm - TBR_CY * x[3];
+        double R = TBR_RFAC * x[3] * x[3] * (cgm * cgm) / (TBR_G * tan(fabs(x[6]))) * (cgm / (sk > 0.05 ? sk : 0.05));
         double sg = x[6] > 0 ? 1.0 : -1.0;
         double cn = x[0] - sg * R * TBR_FT * sin(x[5]), ce = x[1] + sg * R * TBR_FT * cos(x[5]);
         v = tbr_fence(cn, ce, x[2], R);
