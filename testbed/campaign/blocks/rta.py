@@ -94,6 +94,9 @@ class _RTACommon(BlockConfigBase):
     tau_n: float = Field(0.35, gt=0, description="Load-factor response time constant of the design model [s].")
     k_i: float = Field(0.35, ge=0, description="Induced-drag deceleration per n^2 - 1 of the design model "
                                                "[ft/s^2].")
+    c_y: float = Field(0.0, ge=0, lt=1e-3, description="Side force of a skidding turn per speed [g s/ft] (0: "
+                                                       "coordinated; 3.0e-4 measured on the JSBSim F-16 with its "
+                                                       "yaw damper, testbed.rta.model).")
     compiled: bool | Literal["auto"] = Field("auto", description="C engine: true, false or 'auto'.")
     fmu: bool | str = Field(False, description=FMU_DOC)
 
@@ -113,7 +116,8 @@ class _RTACommon(BlockConfigBase):
     def _common(self, name: str, ctx: BuildContext) -> dict:
         from testbed.rta.model import AircraftModel, Shaper
 
-        return dict(model=AircraftModel(tau_n=self.tau_n, k_i=self.k_i, n_min=self.n_min, n_max=self.n_max),
+        return dict(model=AircraftModel(tau_n=self.tau_n, k_i=self.k_i, n_min=self.n_min, n_max=self.n_max,
+                                           c_y=self.c_y),
                     shaper=Shaper(n_rate=self.n_rate, p_rate=self.p_rate), dt=self.dt_pred,
                     subsamples=self.subsamples, horizon=self.horizon,
                     h_on=self.h_on, h_full=self.h_full, switch_margin=self.switch_margin, step=self._step(ctx),
@@ -197,6 +201,40 @@ class GuidedPilotConfig(BlockConfigBase):
                                 self.bank_deg if self.hold_bank else None,
                                 self.rate_deg, self.bank_max_deg, self.p_max, aware=self.aware,
                                 k_gam=self.k_gam, step_size=self.step_size)
+
+
+@register
+class PassThroughMonitorConfig(BlockConfigBase):
+    """|filter output - pilot command| on the steps the filter reports inactive (0 when it acts)."""
+
+    kind: Literal["passthrough_monitor"] = "passthrough_monitor"
+
+    def build(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import PassThroughMonitorBlock
+
+        return PassThroughMonitorBlock(name, step_size=self.step_size)
+
+
+@register
+class ProfilePilotConfig(BlockConfigBase):
+    """A manoeuvring profile: legs of heading, altitude and bank limit (outputs n_cmd, p_cmd, leg)."""
+
+    kind: Literal["profile_pilot"] = "profile_pilot"
+    legs: list[tuple[float, float, float, float]] = Field(description="[[t_start s, heading deg, altitude ft, "
+                                                                      "bank limit deg], ...], start times "
+                                                                      "increasing.")
+    p_max: float = Field(1.5, gt=0, description="Largest roll rate [rad/s].")
+    k_gam: float = Field(0.6, gt=0, description="Flight-path gain [1/s].")
+    gamma_lim_deg: float = Field(15.0, gt=0, description="Largest flight-path angle of the altitude captures [deg].")
+    n_min: float = Field(-1.0, description="Lowest load factor asked for [-].")
+    n_max: float = Field(9.5, description="Highest load factor asked for [-].")
+
+    def build(self, name: str, ctx: BuildContext):
+        from testbed.rta.blocks import ProfilePilotBlock
+
+        return ProfilePilotBlock(name, self.legs, p_max=self.p_max, k_gam=self.k_gam,
+                                 gamma_lim_deg=self.gamma_lim_deg, n_min=self.n_min, n_max=self.n_max,
+                                 step_size=self.step_size)
 
 
 @register
