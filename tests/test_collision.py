@@ -33,10 +33,12 @@ from testbed.rta.traffic import (
     collision_blocks,
     encounter_ics,
     lat_lon_of,
+    ring_draws,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMPAIGN = ROOT / "campaigns" / "f16_collision.toml"
+RING = ROOT / "campaigns" / "f16_collision_ring.toml"
 TURNS = (Backup("right", 60.0, 3.0, hold_altitude=True), Backup("left", -60.0, 3.0, hold_altitude=True),
          Backup("climb", 0.0, 3.0, 15.0))
 FT = 0.3048
@@ -189,6 +191,23 @@ def test_campaign_file_is_what_the_generators_give():
                        ("a2.ic.ic/h-sl-ft", "intruder_h"), ("a2.ic.ic/psi-true-deg", "intruder_psi"),
                        ("pilot_a2.heading_deg", "intruder_psi")):
         assert z[key] == [g[field] for *_, g in rows], key
+
+
+def test_ring_campaign_file_is_what_the_generators_give():
+    cfg = tomllib.loads(RING.read_text())
+    names = ["a1", "a2", "a3", "a4"]
+    blocks, conns = collision_blocks(names, filter_fields={"ttc_s": 0.5})
+    assert cfg["connections"] == conns
+    assert {k: {f: v for f, v in b.items() if f != "ic"} for k, b in cfg["blocks"].items()} == {
+        k: {f: v for f, v in b.items() if f != "ic"} for k, b in blocks.items()}
+    # the right-of-way protocol: a<i> relies on those ranked after it, yields to those before
+    assert [cfg["blocks"][f"ca_{a}"]["cooperative"] for a in names] == [
+        [True, True, True], [False, True, True], [False, False, True], [False, False, False]]
+    z, draws = cfg["sweep"]["zip"], ring_draws(names, 6, 4)
+    for a in names:
+        for f in ("ic/vt-kts", "ic/lat-geod-deg", "ic/long-gc-deg", "ic/h-sl-ft", "ic/psi-true-deg"):
+            assert z[f"{a}.ic.{f}"] == [d[a][f] for d in draws], (a, f)
+        assert z[f"pilot_{a}.heading_deg"] == [d[a]["ic/psi-true-deg"] for d in draws]
 
 
 # -- 6. shortened campaign ----------------------------------------------------------------------------------------

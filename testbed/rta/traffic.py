@@ -64,7 +64,7 @@ from testbed.rta.engine import STATE_INPUTS, TRAFFIC_FIELDS
 from testbed.rta.terrain import map_constants
 
 __all__ = ["ENCOUNTERS", "CollisionFilterBlock", "SeparationMonitorBlock", "TrafficLinkBlock", "collision_blocks",
-           "encounter_ics", "group_traffic_ports", "lat_lon_of", "ring_ics"]
+           "encounter_ics", "group_traffic_ports", "lat_lon_of", "ring_draws", "ring_ics"]
 
 FT = 0.3048
 KT = 1.6878098571  #: ft/s per knot
@@ -370,4 +370,33 @@ def ring_ics(names: Sequence[str], radius_ft: float = 30000.0, kts: float = 450.
         out[a] = {"ic/h-sl-ft": altitude_ft + 50.0 * (i % 3), "ic/vt-kts": kts,
                   "ic/psi-true-deg": (bearing + 180.0 + offset_deg) % 360.0, "ic/lat-geod-deg": lat,
                   "ic/long-gc-deg": lon}
+    return out
+
+
+def ring_draws(names: Sequence[str], runs: int, seed: int, radius_ft: tuple[float, float] = (14000.0, 18000.0),
+               kts: tuple[float, float] = (420.0, 480.0), track_deg: tuple[float, float] = (-4.0, 4.0),
+               dh_ft: tuple[float, float] = (-150.0, 150.0), altitude_ft: float = 10000.0) -> list[dict[str, dict]]:
+    """Monte Carlo draws of a converging encounter of all ``names`` at once: per draw the ring's radius and
+    rotation, and per aircraft its speed, its track's offset from the centre and its altitude offset (drawn);
+    every aircraft starts on the ring and flies towards its centre.  Values rounded as :func:`encounter_ics`'s.
+
+    Returns
+    -------
+    list of dict
+        Per draw, per aircraft name, its JSBSim ``ic/...`` values.
+    """
+    rng = np.random.default_rng(seed)
+    n, out = len(names), []
+    for _ in range(runs):
+        radius, rot = rng.uniform(*radius_ft), rng.uniform(0.0, 360.0 / n)
+        draw = {}
+        for i, a in enumerate(names):
+            bearing = rot + 360.0 * i / n
+            lat, lon = lat_lon_of(radius * FT * math.cos(math.radians(bearing)),
+                                  radius * FT * math.sin(math.radians(bearing)))
+            draw[a] = {"ic/h-sl-ft": round(altitude_ft + rng.uniform(*dh_ft), 3),
+                       "ic/vt-kts": round(rng.uniform(*kts), 3),
+                       "ic/psi-true-deg": round((bearing + 180.0 + rng.uniform(*track_deg)) % 360.0, 3),
+                       "ic/lat-geod-deg": round(lat, 9), "ic/long-gc-deg": round(lon, 9)}
+        out.append(draw)
     return out
