@@ -171,8 +171,9 @@ if __name__ == "__main__":
     print(json.dumps(run()))
 
 
-def _collision_diagram(n: int, stop: float, bypass: bool, tmp: str):
-    """The diagram of ``n`` F-16s converging on one point, each with its collision-avoidance filter."""
+def _collision_diagram(n: int, stop: float, bypass: bool, tmp: str, filter_hz: float | None = None):
+    """The diagram of ``n`` F-16s converging on one point, each with its collision-avoidance filter (at the
+    communication rate, or at ``filter_hz``: evaluated every few points, its output held in between)."""
     import json
     from pathlib import Path
 
@@ -181,13 +182,14 @@ def _collision_diagram(n: int, stop: float, bypass: bool, tmp: str):
     from testbed.rta.traffic import collision_blocks, ring_ics
 
     names = [f"a{i + 1}" for i in range(n)]
-    blocks, conns = collision_blocks(names, filter_fields={"bypass": bypass})
+    ff = {"bypass": bypass} | ({"step_size": 1.0 / filter_hz} if filter_hz else {})
+    blocks, conns = collision_blocks(names, filter_fields=ff)
     for a, ic in ring_ics(names, radius_ft=15000.0).items():
         blocks[a]["ic"] = ic
         blocks[f"pilot_{a}"]["heading_deg"] = ic["ic/psi-true-deg"]
     cfg = {"campaign": {"name": f"collision_{n}"}, "simulation": {"stop_time": stop, "rate_hz": 120},
            "blocks": blocks, "connections": conns}
-    path = Path(tmp) / f"collision_{n}_{int(bypass)}.json"
+    path = Path(tmp) / f"collision_{n}_{int(bypass)}_{filter_hz or 0:g}.json"
     path.write_text(json.dumps(cfg))
     d, model = build_diagram(load_campaign(path).runs[0])
     return d, model.simulation.h, names
@@ -197,7 +199,9 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     """Real-time factor of ``n`` JSBSim F-16s with their filters (one process, one core): the ring of
     :func:`testbed.rta.traffic.ring_ics` (all converging on the centre, 15 000 ft away, at 450 kt: the conflict
     at 17-20 s), 120 Hz, ``stop`` seconds; and for context the same diagram with every filter bypassed (JSBSim,
-    pilots, inner loops, link and master alone), the filters' in-C step time (median and mean: the conflict costs
+    pilots, inner loops, link and master alone), the same with the filters at 40 Hz (every third point, the
+    command held: the rate lever, with that run's separation and infeasible steps), the filters' in-C step time
+    (median and mean: the conflict costs
     more, every other aircraft then predicted on its broadcast escape) with their share of the wall time, and a bare
     JSBSim F-16 step with the share of the wall time eight of them would take."""
     import tempfile
@@ -209,12 +213,18 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     out = {}
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        for bypass in (False, True):
-            d, h, names = _collision_diagram(n, stop, bypass, tmp)
+        for bypass, hz in ((False, None), (True, None), (False, 40.0)):
+            d, h, names = _collision_diagram(n, stop, bypass, tmp, hz)
             sim = Simulator(d, step_size=h)
             t0 = time.perf_counter()
             res = sim.run(stop)
             wall = time.perf_counter() - t0
+            if hz:
+                out[f"collision_{n}_filters_40hz_realtime_factor"] = stop / wall
+                out[f"collision_{n}_filters_40hz_min_separation_ft"] = float(np.min(res["sep.min"]))
+                out[f"collision_{n}_filters_40hz_infeasible_steps"] = int(sum(np.sum(res[f"ca_{a}.status"] == 2)
+                                                                              for a in names))
+                continue
             key = f"collision_{n}_bypassed_realtime_factor" if bypass else f"collision_{n}_realtime_factor"
             out[key] = stop / wall
             if not bypass:
