@@ -1,11 +1,13 @@
 """Run-time assurance as flown on real aircraft (issue 14): the filter's arithmetic, its geometry, and the shipped
 campaigns run shortened with their claims checked on the numbers.
 
-1. the C step equals the Python reference (terrain, geofence, traffic);
-2. terrain grids, fence zones, smooth extrema;
+1. the C step equals the Python reference (terrain, geofence, traffic, the skidding turn);
+2. terrain grids, fence zones, smooth extrema, the skidding-turn model, the command box as activity;
 3. Auto-GCAS encounters (campaigns/f16_gcas.toml, 3 of its 13 runs) and normal operations
    (campaigns/f16_gcas_nuisance.toml, 3 of its 100 runs), and the unprotected dive that hits the ridge;
-4. pilot-acceptance statistics (testbed.metrics.intervention) on synthetic signals.
+4. pilot-acceptance statistics (testbed.metrics.intervention) on synthetic signals;
+5. the geofence (campaigns/f16_geofence.toml, two entries near the walls and the ceiling, 40 s) and the guardrails
+   with the FLCS on (campaigns/f16_guardrails.toml, both profiles).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from testbed.core.result import SimulationResult
 from testbed.metrics.intervention import acceptance_stats, activation_rate
 from testbed.rta import Backup, ElevationGrid, Fence, RTAConfig, RTAFilter, Zone, make_terrain
 from testbed.rta.fence import smooth_max, smooth_min
+from testbed.rta.model import G_FT, AircraftModel, Shaper, rhs
 from testbed.rta.terrain import north_east_to_lat_lon
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -92,6 +95,10 @@ def test_c_step_equals_python_reference_fence_and_traffic():
         ins.append(u)
     _compare(cfg, ins)
     _compare(RTAConfig(orbits, n_traffic=2, radius_ft=2000.0, cooperative=False, horizon=6.0), ins)
+    # the skidding turn, the widened orbit circle and the weighted altitude bands
+    skid = Fence(fence.zones, band_scale=5.0)
+    _compare(RTAConfig(orbits, fence=skid, orbit=True, orbit_radius_factor=1.1, model=AircraftModel(c_y=3.0e-4),
+                       horizon=6.0), [u[:11] for u in ins])
 
 
 def test_c_form_refuses_another_step():
@@ -141,6 +148,46 @@ def test_fence_zones_and_their_composition():
     assert out.margin(1524.0, 1524.0, 6000.0) > 0.0 and out.margin(-500.0, 1524.0, 3000.0) > 0.0
     with pytest.raises(ConfigurationError, match="not convex"):
         Zone("keep_in", ((0.0, 0.0), (0.0, 10.0), (2.0, 2.0), (10.0, 0.0)))
+
+
+def test_skidding_turn_model():
+    """A level turn of the skidding model: n from the vertical balance, the turn wider by cos(g)/(cos(g) - c_y V)."""
+    V, phi, c = 1000.0, math.radians(-70.0), 3.0e-4
+    sy = c * V * math.sin(phi)
+    n = (1.0 - sy * math.sin(phi)) / math.cos(phi)
+    row = Backup("left", -70.0, 4.0, hold_altitude=True).constants()
+    for cy, nn in ((c, n), (0.0, 1.0 / math.cos(phi))):
+        dx, _ = rhs([0.0, 0.0, 8000.0, V, 0.0, 0.0, phi, nn], [nn, 0.0, 0.0, 0.0], row, 8000.0,
+                    AircraftModel(c_y=cy), Shaper())
+        assert dx[4] == pytest.approx(0.0, abs=1e-12)  # level
+        assert dx[5] == pytest.approx(G_FT * math.tan(phi) * (1.0 - cy * V) / V)
+    assert n < 1.0 / math.cos(phi)  # the side force carries part of the weight
+    with pytest.raises(ConfigurationError, match="orbit_radius_factor"):
+        RTAConfig((Backup("left", -70.0, 4.0, hold_altitude=True),),
+                  fence=Fence((Zone("keep_in", ((0.0, 0.0), (0.0, 1e4), (1e4, 1e4), (1e4, 0.0))),)), orbit=True,
+                  orbit_radius_factor=0.9)
+
+
+def test_band_scale_weighs_the_band_not_the_edges():
+    z = Zone("keep_in", ((0.0, 0.0), (0.0, 30480.0), (30480.0, 30480.0), (30480.0, 0.0)), 1000.0, 20000.0)
+    one, five = Fence((z,), kappa=1.0), Fence((z,), kappa=1.0, band_scale=5.0)
+    assert five.margin(15240.0, 15240.0, 1500.0) == pytest.approx(5.0 * one.margin(15240.0, 15240.0, 1500.0),
+                                                                   rel=1e-6)
+    assert five.margin(15240.0, 15240.0, 900.0) < 0.0 < five.margin(15240.0, 15240.0, 1100.0)  # the same floor
+    assert five.margin(152.4, 15240.0, 10000.0) == pytest.approx(one.margin(152.4, 15240.0, 10000.0))  # an edge
+    assert five.distance(15240.0, 15240.0, 1500.0) == one.distance(15240.0, 15240.0, 1500.0) == 500.0
+
+
+def test_the_command_box_counts_as_activity():
+    """A pilot command beyond the load-factor box is clipped, and the step says so (status 1)."""
+    fence = Fence((Zone("keep_in", ((-1e5, -1e5), (-1e5, 1e5), (1e5, 1e5), (1e5, -1e5))),))
+    f = RTAFilter(RTAConfig((Backup("left", -70.0, 4.0, hold_altitude=True),), fence=fence, orbit=True,
+                            model=AircraftModel(n_max=6.0)), compiled=False)
+    x = [0.0, 0.0, 10000.0, 800.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+    out = f.step(x + [5.0, 0.1])
+    assert out[f.idx["status"]] == 0.0 and out[0] == 5.0 and out[1] == 0.1  # within the box: the pilot's exactly
+    out = f.step(x + [7.0, 0.1])
+    assert out[f.idx["status"]] == 1.0 and out[0] == 6.0 and out[f.idx["clip"]] == pytest.approx(1.0)
 
 
 # -- 3. Auto-GCAS on JSBSim ------------------------------------------------------------------------------------
@@ -254,3 +301,43 @@ def test_intervention_stats_on_synthetic_signals():
     ci = binomtest(2, 5).proportion_ci(method="wilson")
     assert (r.runs, r.activated, r.rate, r.low, r.high) == (5, 2, 0.4, ci.low, ci.high)
     assert activation_rate(recs, "other") is None
+
+
+# -- 5. geofence and guardrails on JSBSim --------------------------------------------------------------------------
+def test_geofence_keeps_out_of_the_walls_and_under_the_ceiling(tmp_path):
+    def near(cfg):
+        del cfg["sweep"]["monte_carlo"]
+        # 22 km north (8 km from the north wall) heading for it at 8000 ft; and climbing for 23 000 ft (ceiling
+        # 20 000 ft) heading north-east
+        cfg["sweep"]["zip"] = {"f16.ic.ic/lat-geod-deg": [0.2, 0.0], "pilot.heading_deg": [0.0, 45.0],
+                               "pilot.altitude_ft": [8000.0, 23000.0], "f16.ic.ic/vc-kts": [500.0, 450.0]}
+        cfg["simulation"]["stop_time"] = 40.0
+        cfg["campaign"]["name"] = "f16_geofence_short"
+
+    rows, series, _ = _run(CAMPAIGNS / "f16_geofence.toml", tmp_path / "out", near)
+    assert len(rows) == 2 and all(r["status"] == "passed" for r in rows), [r["message"] for r in rows]
+    for r in rows:
+        s = series[r["run_id"]]
+        assert int(r["fence.infeasible_steps"]) == 0 and r["fence.engine"] == "c"
+        assert 0.0 <= s["distance.distance"].min() < 4000.0  # the fence was reached and kept
+        st = s["fence.status"]
+        assert np.any(st != 0)  # the filter acted ...
+        off = st == 0  # ... and passed the pilot through exactly otherwise
+        assert np.array_equal(s["fence.n_cmd"][off], s["pilot.n_cmd"][off])
+    wall, ceiling = (series[r["run_id"]] for r in rows)
+    assert wall["distance.horizontal"].min() < 4000.0  # the wall bound (not the band)
+    assert np.max(ceiling["f16.position/h-sl-ft"]) <= 20000.0 < 23000.0  # the pilot wanted 23 000 ft
+
+
+def test_guardrails_with_the_flcs_on(tmp_path):
+    rows, series, _ = _run(CAMPAIGNS / "f16_guardrails.toml", tmp_path / "out")
+    assert len(rows) == 2 and all(r["status"] == "passed" for r in rows), [r["message"] for r in rows]
+    nominal, careless = (series[r["run_id"]] for r in rows)
+    for s in (nominal, careless):
+        assert np.max(s["f16.accelerations/Nz"]) <= 9.1 and s["f16.position/h-sl-ft"].min() >= 4950.0
+        assert np.max(s["passthrough.error"]) == 0.0
+        off = s["guard.status"] == 0
+        assert np.array_equal(s["guard.n_cmd"][off], s["pilot.n_cmd"][off])
+    assert np.all(nominal["guard.status"] == 0)  # the nominal profile stays inside the guardrails
+    assert np.any(careless["guard.status"] != 0) and np.max(careless["pilot.n_cmd"]) > 9.0
+    assert np.max(careless["guard.n_cmd"]) <= 8.0  # the command box
