@@ -97,8 +97,9 @@ def test_c_step_equals_python_reference_fence_and_traffic():
     _compare(RTAConfig(orbits, n_traffic=2, radius_ft=2000.0, cooperative=False, horizon=6.0), ins)
     # the skidding turn, the widened orbit circle and the weighted altitude bands
     skid = Fence(fence.zones, band_scale=5.0)
-    _compare(RTAConfig(orbits, fence=skid, orbit=True, orbit_radius_factor=1.1, model=AircraftModel(c_y=3.0e-4),
-                       horizon=6.0), [u[:11] for u in ins])
+    mid = Backup("mid", 60.0, 4.0, altitude_ft=4000.0)
+    _compare(RTAConfig(orbits + (mid,), fence=skid, orbit=True, orbit_radius_factor=1.1, horizon=6.0,
+                       model=AircraftModel(c_y=3.0e-4), terminal_weight=0.2), [u[:11] for u in ins])
 
 
 def test_c_form_refuses_another_step():

@@ -23,9 +23,10 @@ and in the generated C, ``csrc/tb_rta.c``):
    ``h_b = min_tau m(x_b(tau))`` is the prediction-based barrier of the
    backup (Mesbah et al.'s ``h_P`` with the escape set replaced by the
    horizon, or by the orbit);
-3. the backup with the largest ``h_b`` is chosen while the filter is
-   inactive; once active it is kept (locked) unless another one predicts more
-   than ``switch_margin`` ft of extra clearance;
+3. the backup with the largest ``h_b`` (plus ``terminal_weight`` times its
+   margin where the prediction ends) is chosen while the filter is inactive;
+   once active it is kept (locked) unless another one scores more than
+   ``switch_margin`` ft better;
 4. the blending weight is ``lambda = s^2 (3 - 2 s)``, ``s = clip((h - h_full) /
    (h_on - h_full), 0, 1)`` of the chosen ``h``: 1 (the pilot's command
    unchanged) above ``h_on``, 0 (the escape command alone) below ``h_full``,
@@ -68,7 +69,7 @@ from importlib import resources
 
 from testbed.core.errors import ConfigurationError
 from testbed.rta.fence import Fence, smooth_min
-from testbed.rta.model import FT, G_FT, AircraftModel, Backup, Shaper, backup_command, rk4, shaper_step
+from testbed.rta.model import FT, G_FT, AircraftModel, Backup, Shaper, backup_command, rk4, shaper_step, start_altitude
 from testbed.rta.terrain import ElevationGrid, map_constants
 
 __all__ = ["RTAConfig", "RTAFilter", "STATE_INPUTS", "TRAFFIC_FIELDS"]
@@ -120,6 +121,12 @@ class RTAConfig:
         Blending ramp [ft]: the filter acts below ``h_on`` and applies the escape alone below ``h_full``.
     switch_margin : float
         Extra predicted clearance [ft] for which an active filter changes its backup.
+    terminal_weight : float
+        Weight ``w`` of the margin where a prediction ends in the choice of the backup: the one with the largest
+        ``h_b + w h_end`` is chosen (0: by ``h_b`` alone).  ``h_b`` is a minimum over the prediction, so it never
+        exceeds the present margin: next to a limit every backup has the same ``h_b`` and the first one would be
+        kept for ever (a level orbit 500 ft under a ceiling); with ``w > 0`` the one that moves away (a descending
+        orbit) wins, the present margin grows, and the pilot gets the aircraft back.
     kappa : float
         Sharpness of the smooth minimum of the terms [1/ft].
     step : float
@@ -148,6 +155,7 @@ class RTAConfig:
     h_on: float = 150.0
     h_full: float = 30.0
     switch_margin: float = 100.0
+    terminal_weight: float = 0.0
     kappa: float = 0.02
     step: float = 1.0 / 120.0
     snap: tuple[float, float] = (0.01, 0.005)
@@ -306,7 +314,8 @@ class RTAFilter:
             path = [(x[0], x[1], x[2])]
             if cfg.cooperative:
                 s = [x[7], 0.0, float(u[off + 8]), 0.0]
-                row, h0 = self._rows[cfg.traffic_backup], x[2]
+                row = self._rows[cfg.traffic_backup]
+                h0 = start_altitude(row, x[2])
                 for _ in range(n):
                     x, s = rk4(x, s, row, h0, m, sh, cfg.dt)
                     path.append((x[0], x[1], x[2]))
@@ -319,9 +328,10 @@ class RTAFilter:
             paths.append(path)
         return paths
 
-    def _predict(self, x0, s0, b: int, paths) -> tuple[float, float]:
+    def _predict(self, x0, s0, b: int, paths) -> tuple[float, float, float]:
         cfg, m, sh = self.cfg, self.cfg.model, self.cfg.shaper
-        row, h0, M = self._rows[b], x0[2], cfg.subsamples
+        row, M = self._rows[b], cfg.subsamples
+        h0 = start_altitude(row, x0[2])
         x, s = list(x0), list(s0)
         hmin = self._terms.value(x[0], x[1], x[2], [p[0] for p in paths])
         tmin = 0.0
@@ -338,6 +348,7 @@ class RTAFilter:
                                       xp[2] + f * (x[2] - xp[2]), qs)
                 if v < hmin:
                     hmin, tmin = v, (k - 1 + f) * cfg.dt
+        hend = v  # the margin where the prediction ends (and, below, on the orbit's circle)
         if cfg.orbit and cfg.fence is not None and abs(x[6]) > math.radians(5.0):
             cgm = math.cos(x[4])
             sk = cgm - m.c_y * x[3]  # the skid widens the turn by cos(gamma) / (cos(gamma) - c_y V) (model docstring)
@@ -348,7 +359,9 @@ class RTAFilter:
             v = cfg.fence.margin(cn, ce, x[2], radius=R)
             if v < hmin:
                 hmin, tmin = v, cfg.n_steps * cfg.dt
-        return hmin, tmin
+            if v < hend:
+                hend = v
+        return hmin, tmin, hend
 
     def python_step(self, u: Sequence[float], state: list[float]) -> tuple[list[float], list[float]]:
         """Outputs (:attr:`output_names`) and the state after the step, from inputs ``u`` and ``state``."""
@@ -363,15 +376,16 @@ class RTAFilter:
             # passing the pilot's command through: the command being applied is the pilot's, moving at his rate
             c_n, v_n, c_p, v_p = un, rate_n, up, rate_p
         paths = self._traffic_paths(u) if cfg.n_traffic else []
-        hb, tb = [], []
+        hb, tb, jb = [], [], []
         for b in range(len(cfg.backups)):
-            h, t = self._predict(x0, [c_n, v_n, c_p, v_p], b, paths)
+            h, t, he = self._predict(x0, [c_n, v_n, c_p, v_p], b, paths)
             hb.append(h)
             tb.append(t)
-        best = max(range(len(hb)), key=lambda i: (hb[i], -i))
+            jb.append(h + cfg.terminal_weight * he)
+        best = max(range(len(jb)), key=lambda i: (jb[i], -i))
         if st_prev != 0.0 and lock >= 0:
             b = int(lock)
-            if hb[best] > hb[b] + cfg.switch_margin:
+            if jb[best] > jb[b] + cfg.switch_margin:
                 b = best
         else:
             b = best
@@ -379,7 +393,7 @@ class RTAFilter:
         if lam == 1.0 and st_prev == 0.0:
             yn_raw, yp_raw, status = un, up, 0
         else:
-            nt, pt = backup_command(self._rows[b], x0, x0[2], m)
+            nt, pt = backup_command(self._rows[b], x0, start_altitude(self._rows[b], x0[2]), m)
             c_n, v_n = shaper_step(c_n, v_n, lam * un + (1.0 - lam) * nt, sh.n_rate, sh, cfg.step)
             c_p, v_p = shaper_step(c_p, v_p, lam * up + (1.0 - lam) * pt, sh.p_rate, sh, cfg.step)
             eps_n, eps_p = cfg.snap
@@ -412,7 +426,8 @@ class RTAFilter:
              "TERRAIN": int(cfg.terrain is not None), "FENCE": int(cfg.fence is not None), "ORBIT": int(cfg.orbit),
              "COOP": int(cfg.cooperative), "TBK": cfg.traffic_backup}
         f = {"DT": cfg.dt, "STEP": cfg.step, "FLOOR": cfg.floor_ft, "RADIUS": cfg.radius_ft, "HON": cfg.h_on,
-             "HFULL": cfg.h_full, "RFAC": cfg.orbit_radius_factor, "SWITCH": cfg.switch_margin, "KAPPA": cfg.kappa,
+             "HFULL": cfg.h_full, "RFAC": cfg.orbit_radius_factor, "SWITCH": cfg.switch_margin,
+             "EPS": cfg.terminal_weight, "KAPPA": cfg.kappa,
              "SNAPN": cfg.snap[0],
              "SNAPP": cfg.snap[1], "LAT0": lat0, "LON0": lon0, "KN": kn, "KE": ke, "TAUN": m.tau_n,
              "KI": m.k_i, "CY": m.c_y, "NMIN": m.n_min, "NMAX": m.n_max, "PMAX": m.p_max, "KC": sh.k_c,

@@ -70,7 +70,7 @@ from dataclasses import dataclass
 
 from testbed.core.errors import ConfigurationError
 
-__all__ = ["G_FT", "AircraftModel", "Backup", "Shaper", "backup_command", "rhs", "rk4", "wrap"]
+__all__ = ["G_FT", "AircraftModel", "Backup", "Shaper", "backup_command", "rhs", "rk4", "start_altitude", "wrap"]
 
 G_FT = 32.174  #: gravity [ft/s^2]
 FT = 0.3048  #: m per ft
@@ -167,6 +167,10 @@ class Backup:
         Largest flight-path angle of the altitude capture [deg].
     n_low : float
         Smallest load factor of the flight-path hold [-].
+    altitude_ft : float, optional
+        Capture this altitude [ft] instead of holding the one at the start (an orbit that climbs or descends to
+        it and stays there: the escape from a floor or a ceiling).  Its row carries ``hold = 2`` and the altitude
+        in the flight-path slot (:func:`start_altitude`).
     """
 
     name: str
@@ -181,6 +185,7 @@ class Backup:
     k_h: float = 0.5
     gamma_max_deg: float = 10.0
     n_low: float = 0.0
+    altitude_ft: float | None = None
 
     def __post_init__(self) -> None:
         if not (1.0 < self.n_pull):
@@ -190,19 +195,31 @@ class Backup:
         for k in ("k_phi", "p_max", "roll_window_deg", "k_gamma", "k_h", "gamma_max_deg"):
             if not getattr(self, k) > 0:
                 raise ConfigurationError(f"backup {self.name!r}: {k} must be positive, got {getattr(self, k)}")
-        if self.hold_altitude and self.n_pull < 1.0 / math.cos(math.radians(self.bank_deg)):
+        if self.altitude_ft is not None and not math.isfinite(self.altitude_ft):
+            raise ConfigurationError(f"backup {self.name!r}: altitude_ft must be finite, got {self.altitude_ft}")
+        level = self.hold_altitude or self.altitude_ft is not None
+        if level and self.n_pull < 1.0 / math.cos(math.radians(self.bank_deg)):
             raise ConfigurationError(f"backup {self.name!r}: a level turn at {self.bank_deg} deg needs "
                                      f"{1.0 / math.cos(math.radians(self.bank_deg)):.2f} g, n_pull is {self.n_pull}")
 
     def constants(self) -> tuple[float, ...]:
         """The numbers of the C table row, in :data:`BACKUP_FIELDS` order."""
-        return (math.radians(self.bank_deg), self.n_pull, math.radians(self.gamma_deg), float(self.hold_altitude),
+        if self.altitude_ft is not None:
+            gam, hold = float(self.altitude_ft), 2.0
+        else:
+            gam, hold = math.radians(self.gamma_deg), float(self.hold_altitude)
+        return (math.radians(self.bank_deg), self.n_pull, gam, hold,
                 self.k_phi, self.p_max, math.radians(self.roll_window_deg), self.k_gamma, self.k_h,
                 math.radians(self.gamma_max_deg), self.n_low)
 
 
 BACKUP_FIELDS = ("bank", "n_pull", "gamma", "hold", "k_phi", "p_max", "window", "k_gamma", "k_h", "gamma_max",
                  "n_low")
+
+
+def start_altitude(b: tuple[float, ...], h: float) -> float:
+    """The altitude ``h_0`` backup row ``b`` holds from altitude ``h`` [ft]: ``h`` itself, or its capture altitude."""
+    return b[2] if b[3] == 2.0 else h
 
 
 def wrap(a: float) -> float:

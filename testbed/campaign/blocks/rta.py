@@ -62,11 +62,14 @@ class BackupSpec(StrictConfig):
     gamma_deg: float = Field(20.0, description="Flight-path angle held once rolled [deg].")
     hold_altitude: bool = Field(False, description="Hold the altitude of the start instead (a level turn).")
     p_max: float = Field(1.5, gt=0, description="Roll-rate bound of the manoeuvre [rad/s].")
+    altitude_ft: float | None = Field(None, description="Capture this altitude [ft] and hold it (an orbit that "
+                                                        "climbs or descends back into an altitude band).")
 
     def backup(self):
         from testbed.rta.model import Backup
 
-        return Backup(self.name, self.bank_deg, self.n_pull, self.gamma_deg, self.hold_altitude, p_max=self.p_max)
+        return Backup(self.name, self.bank_deg, self.n_pull, self.gamma_deg, self.hold_altitude, p_max=self.p_max,
+                      altitude_ft=self.altitude_ft)
 
 
 def _gcas_backups() -> list[BackupSpec]:
@@ -84,6 +87,10 @@ class _RTACommon(BlockConfigBase):
                                             "design model's error over an escape is to stay within it).")
     switch_margin: float = Field(100.0, ge=0, description="Extra clearance [ft] for which an active filter changes "
                                                           "its escape.")
+    terminal_weight: float = Field(0.0, ge=0, description="Weight of the margin where a prediction ends in the "
+                                                          "choice of the escape (0: the predicted clearance "
+                                                          "alone; > 0: next to a limit the escape that moves away "
+                                                          "wins, testbed.rta.engine).")
     dt_pred: float = Field(0.2, gt=0, description="RK4 step of the predictions [s].")
     subsamples: int = Field(4, ge=1, description="Margin samples per prediction step (positions interpolated).")
     horizon: float = Field(14.0, gt=0, description="Prediction horizon [s].")
@@ -120,7 +127,8 @@ class _RTACommon(BlockConfigBase):
                                            c_y=self.c_y),
                     shaper=Shaper(n_rate=self.n_rate, p_rate=self.p_rate), dt=self.dt_pred,
                     subsamples=self.subsamples, horizon=self.horizon,
-                    h_on=self.h_on, h_full=self.h_full, switch_margin=self.switch_margin, step=self._step(ctx),
+                    h_on=self.h_on, h_full=self.h_full, switch_margin=self.switch_margin,
+                    terminal_weight=self.terminal_weight, step=self._step(ctx),
                     name=name)
 
     def filter_signals(self, name: str) -> dict:

@@ -227,8 +227,8 @@ static void tbr_traffic(const double* io) {
         tbr_path[j][0][0] = x[0]; tbr_path[j][0][1] = x[1]; tbr_path[j][0][2] = x[2];
 #if TBR_COOP
         {
-            double s[4], h0 = x[2];
             const double* row = tbr_backups + TBR_NBF * TBR_TBK;
+            double s[4], h0 = row[3] == 2.0 ? row[2] : x[2];
             s[0] = x[7]; s[1] = 0.0; s[2] = u[8]; s[3] = 0.0;
             for (k = 1; k <= TBR_N; ++k) {
                 tbr_rk4(x, s, row, h0, TBR_DT);
@@ -249,9 +249,10 @@ static void tbr_traffic(const double* io) {
 }
 #endif
 
-static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_out, double* tcrit_out) {
+static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_out, double* tcrit_out,
+                        double* hend_out) {
     const double* row = tbr_backups + TBR_NBF * b;
-    double x[TBR_NX], xp[3], s[4], h0 = x0[2], hmin, tmin = 0.0, v;
+    double x[TBR_NX], xp[3], s[4], h0 = row[3] == 2.0 ? row[2] : x0[2], hmin, tmin = 0.0, v = 0.0, hend;
     int k, j;
     memcpy(x, x0, sizeof(x));
     memcpy(s, s0, sizeof(s));
@@ -265,6 +266,7 @@ static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_
             if (v < hmin) { hmin = v; tmin = (k - 1 + f) * TBR_DT; }
         }
     }
+    hend = v;
 #if TBR_FENCE && TBR_ORBIT
     if (fabs(x[6]) > 5.0 * TBR_PI / 180.0) {
         double cgm = cos(x[4]);
@@ -274,10 +276,12 @@ static void tbr_predict(const double* x0, const double* s0, int b, double* hmin_
         double cn = x[0] - sg * R * TBR_FT * sin(x[5]), ce = x[1] + sg * R * TBR_FT * cos(x[5]);
         v = tbr_fence(cn, ce, x[2], R);
         if (v < hmin) { hmin = v; tmin = TBR_N * TBR_DT; }
+        if (v < hend) hend = v;
     }
 #endif
     *hmin_out = hmin;
     *tcrit_out = tmin;
+    *hend_out = hend;
 }
 
 static double tbr_ramp(double h) {
@@ -293,7 +297,7 @@ static void tbr_step(double* io) {
     double* nx = io + TBR_NEXT;
     double* out = io + TBR_OUT;
     double c_n = st[0], v_n = st[1], c_p = st[2], v_p = st[3], lock = st[4], st_prev = st[5], episodes = st[6];
-    double x0[TBR_NX], s0[4], hb[TBR_NB], tb[TBR_NB], un = io[9], up = io[10], rate_n, rate_p, lam, nt, pt;
+    double x0[TBR_NX], s0[4], hb[TBR_NB], tb[TBR_NB], he[TBR_NB], jb[TBR_NB], un = io[9], up = io[10], rate_n, rate_p, lam, nt, pt;
     double yn_raw, yp_raw, yn, yp, clip, margin;
     int b, best, i, status;
     tbr_state_of(io, x0);
@@ -304,12 +308,15 @@ static void tbr_step(double* io) {
 #if TBR_NT > 0
     tbr_traffic(io);
 #endif
-    for (i = 0; i < TBR_NB; ++i) tbr_predict(x0, s0, i, hb + i, tb + i);
+    for (i = 0; i < TBR_NB; ++i) {
+        tbr_predict(x0, s0, i, hb + i, tb + i, he + i);
+        jb[i] = hb[i] + TBR_EPS * he[i];
+    }
     best = 0;
-    for (i = 1; i < TBR_NB; ++i) if (hb[i] > hb[best]) best = i;
+    for (i = 1; i < TBR_NB; ++i) if (jb[i] > jb[best]) best = i;
     if (st_prev != 0.0 && lock >= 0.0) {
         b = (int)lock;
-        if (hb[best] > hb[b] + TBR_SWITCH) b = best;
+        if (jb[best] > jb[b] + TBR_SWITCH) b = best;
     } else {
         b = best;
     }
@@ -317,7 +324,8 @@ static void tbr_step(double* io) {
     if (lam == 1.0 && st_prev == 0.0) {
         yn_raw = un; yp_raw = up; status = 0;
     } else {
-        tbr_cmd(tbr_backups + TBR_NBF * b, x0, x0[2], cos(x0[4]), cos(x0[6]), &nt, &pt);
+        const double* row = tbr_backups + TBR_NBF * b;
+        tbr_cmd(row, x0, row[3] == 2.0 ? row[2] : x0[2], cos(x0[4]), cos(x0[6]), &nt, &pt);
         tbr_shape(&c_n, &v_n, lam * un + (1.0 - lam) * nt, TBR_NRATE, TBR_STEP);
         tbr_shape(&c_p, &v_p, lam * up + (1.0 - lam) * pt, TBR_PRATE, TBR_STEP);
         if (lam == 1.0 && fabs(c_n - un) < TBR_SNAPN && fabs(c_p - up) < TBR_SNAPP
