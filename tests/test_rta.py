@@ -341,4 +341,5 @@ def test_guardrails_with_the_flcs_on(tmp_path):
         assert np.array_equal(s["guard.n_cmd"][off], s["pilot.n_cmd"][off])
     assert np.all(nominal["guard.status"] == 0)  # the nominal profile stays inside the guardrails
     assert np.any(careless["guard.status"] != 0) and np.max(careless["pilot.n_cmd"]) > 9.0
-    assert np.max(careless["guard.n_cmd"]) <= 8.0  # the command box
+    assert np.max(careless["guard.n_cmd"]) == 9.0  # the command box, reached
+    assert 24000.0 < np.max(careless["f16.position/h-sl-ft"]) <= 25000.0  # he asked for 27000 ft
