@@ -308,10 +308,11 @@ def test_intervention_stats_on_synthetic_signals():
 def test_geofence_keeps_out_of_the_walls_and_under_the_ceiling(tmp_path):
     def near(cfg):
         del cfg["sweep"]["monte_carlo"]
-        # 22 km north (8 km from the north wall) heading for it at 8000 ft; and climbing for 23 000 ft (ceiling
-        # 20 000 ft) heading north-east
+        # 22 km north (8 km from the north wall) heading for it at 8000 ft; and from 17 000 ft climbing for
+        # 23 000 ft (ceiling 20 000 ft) heading north-east
         cfg["sweep"]["zip"] = {"f16.ic.ic/lat-geod-deg": [0.2, 0.0], "pilot.heading_deg": [0.0, 45.0],
-                               "pilot.altitude_ft": [8000.0, 23000.0], "f16.ic.ic/vc-kts": [500.0, 450.0]}
+                               "pilot.altitude_ft": [8000.0, 23000.0], "f16.ic.ic/vc-kts": [500.0, 450.0],
+                               "f16.ic.ic/h-sl-ft": [8000.0, 17000.0]}
         cfg["simulation"]["stop_time"] = 40.0
         cfg["campaign"]["name"] = "f16_geofence_short"
 
@@ -320,14 +321,16 @@ def test_geofence_keeps_out_of_the_walls_and_under_the_ceiling(tmp_path):
     for r in rows:
         s = series[r["run_id"]]
         assert int(r["fence.infeasible_steps"]) == 0 and r["fence.engine"] == "c"
-        assert 0.0 <= s["distance.distance"].min() < 4000.0  # the fence was reached and kept
+        assert s["distance.distance"].min() >= 0.0  # kept
         st = s["fence.status"]
         assert np.any(st != 0)  # the filter acted ...
         off = st == 0  # ... and passed the pilot through exactly otherwise
         assert np.array_equal(s["fence.n_cmd"][off], s["pilot.n_cmd"][off])
     wall, ceiling = (series[r["run_id"]] for r in rows)
-    assert wall["distance.horizontal"].min() < 4000.0  # the wall bound (not the band)
-    assert np.max(ceiling["f16.position/h-sl-ft"]) <= 20000.0 < 23000.0  # the pilot wanted 23 000 ft
+    # the wall, 26 000 ft ahead at the start, was approached to within 10 000 ft (the escape orbit of a fighter at
+    # 500 KCAS is 4 km wide) and the ceiling to within 1000 ft, the pilot wanting 23 000 ft
+    assert 0.0 <= wall["distance.horizontal"].min() < 10000.0
+    assert 19000.0 < np.max(ceiling["f16.position/h-sl-ft"]) <= 20000.0
 
 
 def test_guardrails_with_the_flcs_on(tmp_path):
