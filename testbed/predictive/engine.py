@@ -18,13 +18,30 @@ samples to one barrier value and its derivative, form ONE affine row
   ``a . u`` (policy 4).
 
 Calling casadi from Python costs about 35 us per call and a rollout makes
-hundreds of them, so the fast path generates the three casadi functions to C
+hundreds of them, so the fast path generates the casadi functions to C
 (:class:`casadi.CodeGenerator`), appends ``csrc/tb_pred.c`` (loop,
 reduction, QP) with the filter's constants, compiles it with the filter
 helper's cached compiler (:func:`testbed.filters.codegen.compile_source`)
 and calls ``tbp_filter_step`` once per step through ctypes on a
 preallocated buffer.  Without a C compiler the Python path is used
 (``compiled="auto"``, with a warning and :attr:`PredictiveEngine.engine_reason`).
+
+The C step runs the prediction in two passes with the same arithmetic as the
+Python path: first the path and its samples without sensitivities (the
+reduction needs the values at every sample), then the sensitivities from the
+start only as far as the samples whose gradients the reduction reads (the
+refined minimum and its neighbours; for the predictive CBF also the first
+crossing).  Most of an escape path lies after its critical state, so the
+second pass covers a fraction of it; the path of the second pass is the
+first's to the last bit (the same expressions).  A PB-CBF given a lower
+bound of ``h`` over a box (``h_lower``, :class:`~testbed.predictive.pbcbf.PBCBF`)
+also skips, in the first pass, the dense samples of ``h`` in the steps
+whose box (the hull of the step's Bezier control points) lies above the
+minimum so far by more than a margin of ``1e-9 (1 + |h|)``: such samples
+cannot be the minimum, and the second pass evaluates them where the
+refinement reads them, so every output is the same as with all samples
+evaluated (``TB_HBOUND`` 0 in the C source gives that variant; a test
+compares the two bit for bit).
 
 Output layout of a step (names in :attr:`PredictiveEngine.output_names`):
 ``u..., <u>_nom..., status, policy, h, <H>, t_crit, t_end, flag, row_b,
@@ -244,13 +261,18 @@ class PredictiveEngine:
 
     # -- C ---------------------------------------------------------------------------------------------
     def c_source_text(self) -> str:
-        """The complete C source of a step: the three casadi functions generated to C, ``csrc/tb_pred.c``
+        """The complete C source of a step: the casadi functions generated to C, ``csrc/tb_pred.c``
         with the filter's constants, and the C-form functions (:mod:`testbed.native.cform`)."""
         from testbed.native.cform import TB_EXPORT_PREAMBLE
 
         ro = self.rollout
-        fns = [self.pre_fn, ro.start_fn, ro.step_fn]
-        for f, expected in zip(fns, ("tbp_pre", "tbp_start", "tbp_step")):
+        fns = [self.pre_fn, ro.start_fn, ro.step_fn, ro.xstep_fn, ro.sstep_fn]
+        names = ["tbp_pre", "tbp_start", "tbp_step", "tbp_xstep", "tbp_sstep"]
+        bounded = self.mode == "escape" and ro.bstep_fn is not None
+        if bounded:
+            fns += [ro.bstep_fn, ro.hsub_fn]
+            names += ["tbp_bstep", "tbp_hsub"]
+        for f, expected in zip(fns, names):
             if f.name() != expected:
                 raise ConfigurationError(f"predictive engine {self.name!r}: function {f.name()!r} must be named "
                                          f"{expected!r} (build the rollout with name='tbp')")
@@ -261,6 +283,7 @@ class PredictiveEngine:
         defs = {
             "NX": self.n, "NU": self.m, "NQ": ro.q, "NV": ro.n_values, "N": ro.n_steps, "M": ro.M,
             "MODE": _MODES[self.mode], "OUT": self.n_in, "PAR": self.n_in + self.n_out, "NPAR": self.n_par,
+            "HBOUND": int(bounded),
             "SZ_ARG": max(f.sz_arg() for f in fns), "SZ_RES": max(f.sz_res() for f in fns),
             "SZ_IW": max(f.sz_iw() for f in fns), "SZ_W": max(f.sz_w() for f in fns),
         }
