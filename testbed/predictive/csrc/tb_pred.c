@@ -4,9 +4,14 @@
  *   tbp_pre(x, p)   -> u_ref (NU)                  (escape command u0, or zeros)
  *   tbp_start(x, p) -> (S0, f0, AS0, values0, gS0)
  *   tbp_step(x, S, f, AS, p) -> (x+, S+, f+, AS+, X_sub (NX x M), V_sub (NV x M), G_sub (NQ x M))
- * (p: the TB_NPAR parameters of the prediction at io[TB_PAR], a terrain table)
  *                   (RK4 map, its forward sensitivity, and M dense-output samples of h [, escape event]
  *                    and grad h . S per step)
+ *   tbp_xstep(x, f, p) -> (x+, f+, X_sub, V_sub)        (the same step without sensitivities: pass 1)
+ *   tbp_sstep(x, S, f, AS, p) -> (x+, S+, f+, AS+)      (the same step without samples: pass 2)
+ * and with TB_HBOUND 1 (a PB-CBF given a lower bound of h over a box) instead of tbp_xstep in pass 1
+ *   tbp_bstep(x, f, p) -> (x+, f+, X_sub, E_sub (events, (NV - 1) x M), bound of h over the step's box)
+ *   tbp_hsub(X_sub, p) -> h at the M samples              (called only when the bound does not clear the step)
+ * (p: the TB_NPAR parameters of the prediction at io[TB_PAR], a terrain table)
  * and the #defines TB_* (sizes, mode, gains) and the arrays tb_w, tb_lo, tb_hi (TB_EXPORT comes from the
  * C-form preamble of testbed.native.cform: visible in-process, hidden in an FMU).
  *
@@ -18,6 +23,8 @@
  * (L_f H, L_g H) and the row is L_g H u >= -alpha H - L_f H.  Infeasible: the box point that maximises
  * the row (policy 4).
  * Same arithmetic, in the same order, as testbed/predictive/sensitivity.py (the Python reference).
+ * Two passes (see testbed.predictive.engine): the path and every sample's values, then the sensitivities
+ * only up to the samples whose gradients the reduction reads; tbp_g holds valid entries only there.
  */
 #include <math.h>
 #include <string.h>
@@ -144,6 +151,12 @@ plain:
 
 #define TB_NS (TB_N * TB_M + 1)
 static double tbp_h[TB_NS], tbp_ev[TB_NS], tbp_g[TB_NS * TB_NQ];
+/* safety margin of the skip test, relative to 1 + |h|: far above the roundoff of h and of the bound */
+#define TB_HMARGIN 1e-9
+static int tbp_nskip;
+
+/* steps of the last prediction whose inner samples of h were skipped (tests, benchmarks) */
+TB_EXPORT int tbp_skipped_steps(void) { return tbp_nskip; }
 
 typedef struct {
     int kmin, kend, kc, closed, stop;
@@ -175,6 +188,7 @@ TB_EXPORT int tbp_filter_step(double* io) {
     const double* un = io + TB_NX;
     double* out = io + TB_OUT;
     double x[TB_NX], S[TB_NX * TB_NQ], f[TB_NX], AS[TB_NX * TB_NQ];
+    double S0[TB_NX * TB_NQ], f0[TB_NX], AS0[TB_NX * TB_NQ];
     double xn[TB_NX], Sn[TB_NX * TB_NQ], fn[TB_NX], ASn[TB_NX * TB_NQ];
     double Xsub[TB_NX * TB_M], Vsub[TB_NV * TB_M + 1], v0[TB_NV + 1];
     double uref[TB_NU], u[TB_NU], a[TB_NU];
@@ -190,19 +204,46 @@ TB_EXPORT int tbp_filter_step(double* io) {
 
     tr.kmin = 0; tr.kend = TB_NS - 1; tr.kc = -1; tr.closed = 0;
     memcpy(tr.xc, x0, sizeof(tr.xc));
-    memcpy(x, x0, sizeof(x));
     arg[0] = x0; arg[1] = io + TB_PAR; res[0] = uref; tbp_pre(arg, res, iw, w, 0);
-    arg[0] = x0; arg[1] = io + TB_PAR; res[0] = S; res[1] = f; res[2] = AS; res[3] = v0; res[4] = tbp_g;
+    arg[0] = x0; arg[1] = io + TB_PAR; res[0] = S0; res[1] = f0; res[2] = AS0; res[3] = v0; res[4] = tbp_g;
     tbp_start(arg, res, iw, w, 0);
     tbp_h[0] = v0[0];
     tbp_ev[0] = TB_NV > 1 ? v0[1] : 1.0;
     stop = tbp_visit(&tr, 0, x0);
     nsamp = 1;
+    /* pass 1: the path and its samples, no sensitivities (the reduction needs the values at every sample) */
+    memcpy(x, x0, sizeof(x));
+    memcpy(f, f0, sizeof(f));
+    tbp_nskip = 0;
     for (k = 0; k < TB_N && !stop; ++k) {
-        arg[0] = x; arg[1] = S; arg[2] = f; arg[3] = AS; arg[4] = io + TB_PAR;
-        res[0] = xn; res[1] = Sn; res[2] = fn; res[3] = ASn; res[4] = Xsub; res[5] = Vsub;
-        res[6] = tbp_g + (k * TB_M + 1) * TB_NQ;
-        tbp_step(arg, res, iw, w, 0);
+#if TB_HBOUND
+        /* h at the step's samples only if the step's box bound leaves room for a new minimum: a skipped
+         * sample is above the minimum so far (so above the final one, never a tie), its h stays NaN (never
+         * a minimum in tbp_visit) and pass 2 fills it if the refinement reads it */
+        double esub[(TB_NV > 1 ? TB_NV - 1 : 1) * TB_M], bound, hsub[TB_M], hbest;
+        int skip;
+        arg[0] = x; arg[1] = f; arg[2] = io + TB_PAR;
+        res[0] = xn; res[1] = fn; res[2] = Xsub; res[3] = esub; res[4] = &bound;
+        tbp_bstep(arg, res, iw, w, 0);
+        hbest = tbp_h[tr.kmin];
+        skip = bound - TB_HMARGIN * (1.0 + fabs(hbest)) > hbest;
+        if (skip) {
+            ++tbp_nskip;
+        } else {
+            arg[0] = Xsub; arg[1] = io + TB_PAR; res[0] = hsub;
+            tbp_hsub(arg, res, iw, w, 0);
+        }
+        for (j = 0; j < TB_M; ++j) {
+            i = k * TB_M + j + 1;
+            tbp_h[i] = skip ? NAN : hsub[j];
+            tbp_ev[i] = TB_NV > 1 ? esub[j * (TB_NV - 1)] : 1.0;
+            nsamp = i + 1;
+            if (tbp_visit(&tr, i, Xsub + j * TB_NX)) { stop = 1; break; }
+        }
+#else
+        arg[0] = x; arg[1] = f; arg[2] = io + TB_PAR;
+        res[0] = xn; res[1] = fn; res[2] = Xsub; res[3] = Vsub;
+        tbp_xstep(arg, res, iw, w, 0);
         for (j = 0; j < TB_M; ++j) {
             i = k * TB_M + j + 1;
             tbp_h[i] = Vsub[j * TB_NV];
@@ -210,10 +251,48 @@ TB_EXPORT int tbp_filter_step(double* io) {
             nsamp = i + 1;
             if (tbp_visit(&tr, i, Xsub + j * TB_NX)) { stop = 1; break; }
         }
+#endif
         memcpy(x, xn, sizeof(x));
-        memcpy(S, Sn, sizeof(S));
         memcpy(f, fn, sizeof(f));
-        memcpy(AS, ASn, sizeof(AS));
+    }
+    /* pass 2: the sensitivities, only as far as the samples whose gradients the reduction reads (the refined
+     * minimum's neighbours; for mode 2 also the first crossing), and grad h . S only in the steps that hold
+     * them.  The same expressions as pass 1 for the path, so the same path to the last bit. */
+    {
+        int need_lo, need_hi, k_lo, k_hi;
+#if TB_MODE == 1
+        /* tbp_refine reads the neighbours only for an interior minimum */
+        need_lo = tr.kmin > 0 && tr.kmin < tr.kend ? tr.kmin - 1 : tr.kmin;
+        need_hi = tr.kmin > 0 && tr.kmin < tr.kend ? tr.kmin + 1 : tr.kmin;
+#else
+        need_lo = (tr.kc >= 0 ? tr.kc : tr.kmin) - 1;
+        need_hi = tr.kmin + 2;
+        if (need_hi > nsamp - 1) need_hi = nsamp - 1;
+#endif
+        if (need_lo < 1) need_lo = 1; /* sample 0's gradient comes from tbp_start */
+        k_lo = (need_lo - 1) / TB_M;  /* sample i >= 1 lies in step (i - 1) / M */
+        k_hi = need_hi >= 1 ? (need_hi - 1) / TB_M : -1;
+        memcpy(x, x0, sizeof(x));
+        memcpy(f, f0, sizeof(f));
+        memcpy(S, S0, sizeof(S));
+        memcpy(AS, AS0, sizeof(AS));
+        for (k = 0; k <= k_hi; ++k) {
+            arg[0] = x; arg[1] = S; arg[2] = f; arg[3] = AS; arg[4] = io + TB_PAR;
+            res[0] = xn; res[1] = Sn; res[2] = fn; res[3] = ASn;
+            if (k < k_lo) {
+                tbp_sstep(arg, res, iw, w, 0);
+            } else {
+                res[4] = Xsub; res[5] = Vsub; res[6] = tbp_g + (k * TB_M + 1) * TB_NQ;
+                tbp_step(arg, res, iw, w, 0);
+#if TB_HBOUND
+                for (j = 0; j < TB_M; ++j) tbp_h[k * TB_M + j + 1] = Vsub[j * TB_NV]; /* skipped samples */
+#endif
+            }
+            memcpy(x, xn, sizeof(x));
+            memcpy(S, Sn, sizeof(S));
+            memcpy(f, fn, sizeof(f));
+            memcpy(AS, ASn, sizeof(AS));
+        }
     }
 #if TB_MODE == 1
     tbp_refine(tbp_h, tbp_g, tr.kmin, 0, tr.kend, &hs, gh, &s, gs, 0);
