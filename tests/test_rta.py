@@ -7,7 +7,7 @@ campaigns run shortened with their claims checked on the numbers.
    (campaigns/f16_gcas_nuisance.toml, 3 of its 100 runs), and the unprotected dive that hits the ridge;
 4. pilot-acceptance statistics (testbed.metrics.intervention) on synthetic signals;
 5. the geofence (campaigns/f16_geofence.toml, two entries near the walls and the ceiling, 40 s) and the guardrails
-   with the FLCS on (campaigns/f16_guardrails.toml, both profiles).
+   with the FLCS on (campaigns/f16_guardrails.toml, its three profiles, and the floor pilot unprotected, 70 s).
 """
 
 from __future__ import annotations
@@ -335,9 +335,9 @@ def test_geofence_keeps_out_of_the_walls_and_under_the_ceiling(tmp_path):
 
 def test_guardrails_with_the_flcs_on(tmp_path):
     rows, series, _ = _run(CAMPAIGNS / "f16_guardrails.toml", tmp_path / "out")
-    assert len(rows) == 2 and all(r["status"] == "passed" for r in rows), [r["message"] for r in rows]
-    nominal, careless = (series[r["run_id"]] for r in rows)
-    for s in (nominal, careless):
+    assert len(rows) == 3 and all(r["status"] == "passed" for r in rows), [r["message"] for r in rows]
+    nominal, careless, floor = (series[r["run_id"]] for r in rows)
+    for s in (nominal, careless, floor):
         assert np.max(s["f16.accelerations/Nz"]) <= 9.1 and s["f16.position/h-sl-ft"].min() >= 4950.0
         assert np.max(s["passthrough.error"]) == 0.0
         off = s["guard.status"] == 0
@@ -346,3 +346,24 @@ def test_guardrails_with_the_flcs_on(tmp_path):
     assert np.any(careless["guard.status"] != 0) and np.max(careless["pilot.n_cmd"]) > 9.0
     assert np.max(careless["guard.n_cmd"]) == 9.0  # the command box, reached
     assert 24000.0 < np.max(careless["f16.position/h-sl-ft"]) <= 25000.0  # he asked for 27000 ft
+    # the floor profile: held near the floor (not far above it), by the filter, in one episode, then handed back
+    h, t, on = floor["f16.position/h-sl-ft"], floor.time, floor["guard.status"] != 0
+    assert 4950.0 <= h.min() < 6000.0 and float(rows[2]["floor_clearance"]) == pytest.approx(h.min() - 5000.0)
+    assert on[np.argmin(h)] and np.min(floor["pilot.n_cmd"][on]) < 0.0  # acting while he pushes
+    assert int(rows[2]["guard.activation_episodes"]) == 1 and not np.any(on[t >= 110.0])
+
+
+def test_the_floor_pilot_unprotected_goes_through_the_floor(tmp_path):
+    def unprotected(cfg):
+        cfg["sweep"]["zip"] = {k: v[2:] for k, v in cfg["sweep"]["zip"].items()}  # the floor profile alone
+        cfg["connections"] = [c.replace("guard.", "pilot.") if c.endswith(("-> loops.n_cmd", "-> loops.p_cmd"))
+                              else c for c in cfg["connections"]]
+        cfg["criteria"] = [c for c in cfg["criteria"] if c["name"] in ("floor", "g_limit")]
+        cfg["simulation"]["stop_time"] = 70.0
+        cfg["campaign"]["name"] = "f16_guardrails_unprotected"
+
+    rows, series, _ = _run(CAMPAIGNS / "f16_guardrails.toml", tmp_path / "out", unprotected)
+    assert len(rows) == 1 and rows[0]["status"] == "failed" and rows[0]["floor.passed"] == "false"
+    s = series[rows[0]["run_id"]]
+    assert np.any(s["guard.status"] != 0)  # the filter wanted to act; its output went nowhere
+    assert s["f16.position/h-sl-ft"].min() < 4000.0  # through the floor, 1000 ft and more
