@@ -349,7 +349,7 @@ def test_positions_are_found_for_gcas_uam_and_encounters():
 def test_gcas_report_draws_the_path_over_the_terrain(tmp_path):
     from testbed.campaign.runner import run_campaign
 
-    c = load_campaign(ROOT / "campaigns" / "f16_gcas.toml", overrides={"simulation.stop_time": 4.0})
+    c = load_campaign(ROOT / "campaigns" / "f16_gcas_qp.toml", overrides={"simulation.stop_time": 4.0})
     run_campaign(c, tmp_path, workers=1, only=[c.runs[0].run_id])
     data = embedded_data((tmp_path / "report.html").read_text())
     path = data["figs"]["path2d"]

@@ -825,6 +825,7 @@ def build_sections(rep: Report) -> dict:
     out["mc"] = _monte_carlo(rep) if (rep.mc or rep.n >= 30) else None
     # -- filters
     out["filter_table"] = _filter_table(rep)
+    out["acceptance"] = _acceptance(rep)
     # -- runs
     out["runs"] = _run_sections(rep)
     out["matrix"] = _status_matrix(rep)
@@ -1203,6 +1204,22 @@ def _filter_table(rep: Report) -> dict | None:
         body.append({"rec": r, "filter": f, "cells": cells, "engine": st.get("engine") or "",
                      "reason": st.get("engine_reason") or "", "health": st.get("health") or ""})
     return {"headers": headers, "rows": body}
+
+
+def _acceptance(rep: Report) -> dict | None:
+    """The pilot-acceptance section (issue 14, :mod:`testbed.metrics.intervention`): per filter its activation rate
+    over the runs with its Wilson interval (the nuisance rate over normal operations), and the per-run columns."""
+    from testbed.metrics.intervention import INTERVENTION_STATS, activation_rate
+
+    rows = [(r, f, st) for r in rep.order for f, st in sorted((r.get("filters") or {}).items())
+            if not st.get("error")]
+    names = sorted({f for _, f, _ in rows})
+    rates = [a for a in (activation_rate(rep.records, f) for f in names) if a is not None]
+    if not rates:
+        return None
+    comp = sorted({k for _, _, st in rows for k in st if k.startswith(("max_dev.", "jerk_max."))},
+                  key=lambda k: (not k.startswith("max_dev."), k))
+    return {"rates": rates, "columns": list(INTERVENTION_STATS) + comp, "rows": rows}
 
 
 def _criteria_table(rep: Report) -> dict:
