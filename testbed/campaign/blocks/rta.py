@@ -213,7 +213,7 @@ class GuidedPilotConfig(BlockConfigBase):
 
 @register
 class PassThroughMonitorConfig(BlockConfigBase):
-    """|filter output - pilot command| on the steps the filter reports inactive (0 when it acts)."""
+    """``|filter output - pilot command|`` on the steps the filter reports inactive (0 when it acts)."""
 
     kind: Literal["passthrough_monitor"] = "passthrough_monitor"
 
@@ -274,7 +274,7 @@ class LowLevelPilotConfig(BlockConfigBase):
 
 @register
 class RateMonitorConfig(BlockConfigBase):
-    """Rate of a signal and its running max |rate| (input x; outputs rate, max_abs)."""
+    """Rate of a signal and its running max ``|rate|`` (input x; outputs rate, max_abs)."""
 
     kind: Literal["rate_monitor"] = "rate_monitor"
     unit: str = Field("", description="Unit of the signal.")
