@@ -25,6 +25,7 @@ from testbed.campaign.blocks import (  # noqa: F401 - importing a family registe
     signals,
     ssp,
     survey,
+    traffic,
     vehicles,
 )
 from testbed.campaign.blocks.base import BlockConfigBase, BuildContext, register, registered_kinds
