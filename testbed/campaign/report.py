@@ -63,7 +63,22 @@ LIMIT_COLOUR = "#000000"
 # ------------------------------------------------------------------------------------------------------------
 
 def failure_interval(failures: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
-    """Wilson score interval of a failure rate (``scipy.stats.binomtest(...).proportion_ci``); (0, 1) for n = 0."""
+    """Wilson score interval of a failure rate (``scipy.stats.binomtest(...).proportion_ci``).
+
+    Parameters
+    ----------
+    failures : int
+        The number of runs that did not pass.
+    n : int
+        The number of runs; ``n <= 0`` gives ``(0, 1)``.
+    confidence : float, optional
+        The confidence level of the interval, in (0, 1).
+
+    Returns
+    -------
+    tuple of float
+        ``(low, high)``: the bounds of the failure rate [fraction of runs, 0 to 1].
+    """
     if n <= 0:
         return (0.0, 1.0)
     from scipy.stats import binomtest
@@ -76,7 +91,22 @@ def decimate(t: np.ndarray, *ys: np.ndarray, buckets: int = DISPLAY_BUCKETS):
     """Keep, per bucket of samples, the first sample and those of the minimum and maximum of every series.
 
     A displayed trace of a long run then has at most ``3 * buckets`` points and still shows every peak (a
-    uniform thinning would cut the very maxima the criteria are about).
+    uniform thinning would cut the very maxima the criteria are about).  Non-finite samples are all kept, so that
+    gaps stay gaps.  Series of at most ``2 * buckets`` samples are returned unchanged.
+
+    Parameters
+    ----------
+    t : numpy.ndarray, shape (n,)
+        The sample times [s].
+    *ys : numpy.ndarray, shape (n,)
+        The series sampled at ``t`` (any unit).
+    buckets : int, optional
+        The number of buckets.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(t, *ys)`` at the kept samples, each of shape (m,) with m <= n.
     """
     n = len(t)
     if n <= 2 * buckets:
@@ -95,8 +125,23 @@ def decimate(t: np.ndarray, *ys: np.ndarray, buckets: int = DISPLAY_BUCKETS):
 
 
 def continuous(y: np.ndarray, unit: str) -> np.ndarray:
-    """An angle in ``deg`` or ``rad`` unwrapped where it jumps by about a full turn between samples (a wrap at
-    +-180 deg would draw a vertical line across the panel); any other signal unchanged."""
+    """Unwrap an angle where it jumps by about a full turn between samples.
+
+    A wrap at +-180 deg would draw a vertical line across the panel; a jump of more than 0.75 turn between two
+    samples is taken for a wrap.  Any signal whose unit is neither ``deg`` nor ``rad`` is returned unchanged.
+
+    Parameters
+    ----------
+    y : numpy.ndarray, shape (n,)
+        The samples [``unit``].
+    unit : str
+        The unit of ``y``: ``"deg"`` (a turn is 360) or ``"rad"`` (2 pi) are unwrapped.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The samples as floats, unwrapped [``unit``].
+    """
     period = {"deg": 360.0, "rad": 2 * math.pi}.get(unit)
     y = np.asarray(y, float)
     if period is None or len(y) < 2:
@@ -123,7 +168,20 @@ def _round(y: np.ndarray, digits: int = 5) -> list:
 
 
 def fmt(v, digits: int = 4) -> str:
-    """A number for a table cell (empty for None)."""
+    """Format a value for a table cell.
+
+    Parameters
+    ----------
+    v : float, int, bool, str or None
+        The value; a float gets ``digits`` significant digits, a bool ``true``/``false``, None an empty cell.
+    digits : int, optional
+        The significant digits of a float.
+
+    Returns
+    -------
+    str
+        The cell text.
+    """
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -140,7 +198,18 @@ def fmt(v, digits: int = 4) -> str:
 # ------------------------------------------------------------------------------------------------------------
 
 def flat_params(params: dict) -> dict:
-    """Swept parameters with dict values flattened (``f16.ic = {"ic/h-sl-ft": 5000}`` -> ``f16.ic.ic/h-sl-ft``)."""
+    """Flatten the dict values of swept parameters (``f16.ic = {"ic/h-sl-ft": 5000}`` -> ``f16.ic.ic/h-sl-ft``).
+
+    Parameters
+    ----------
+    params : dict
+        The parameters of a run, name -> value (nested dicts allowed).
+
+    Returns
+    -------
+    dict
+        Dotted name -> value, no dict values left (an empty dict stays a value).
+    """
     out = {}
     for k, v in params.items():
         if isinstance(v, dict) and v:
@@ -164,9 +233,21 @@ def _value_text(v, digits: int = 4) -> str:
 
 
 def short_names(keys: list[str]) -> dict[str, str]:
-    """Each key shortened to its shortest tail of path segments (split at ``.`` and ``/``) that no other key
-    ends with: ``faultx.effectiveness`` and ``faulty.effectiveness`` stay apart, ``c172.properties.atmosphere/
-    randomseed`` becomes ``randomseed``."""
+    """Shorten each key to its shortest tail of path segments that no other key ends with.
+
+    Segments are split after ``.`` and ``/``: ``faultx.effectiveness`` and ``faulty.effectiveness`` stay apart,
+    ``c172.properties.atmosphere/randomseed`` becomes ``randomseed``.
+
+    Parameters
+    ----------
+    keys : list of str
+        The keys (dotted parameter names).
+
+    Returns
+    -------
+    dict of str to str
+        The short name of each key.
+    """
     parts = {k: re.split(r"(?<=[./])", k) for k in keys}
     out = {}
     for k in keys:
@@ -183,10 +264,20 @@ def short_names(keys: list[str]) -> dict[str, str]:
 
 
 def sweep_labels(records: list[dict]) -> tuple[dict[str, str], list[str], dict[str, str]]:
-    """Short labels of the runs: only the swept parameters that tell runs apart, each by its shortest unambiguous
-    name, values with as many digits as needed to differ; a run that still shares its label gets ``#index``.
+    """Short labels of the runs, from the swept parameters that tell runs apart.
 
-    Returns ``(labels by run id, the keys used, short name by key)``.
+    Each parameter is shown by its shortest unambiguous name (:func:`short_names`), its values with as many digits as
+    needed to differ; a run that still shares its label with another gets ``#index``.
+
+    Parameters
+    ----------
+    records : list of dict
+        The runs' records (``run.json``), with ``run_id``, ``index`` and ``params``.
+
+    Returns
+    -------
+    tuple
+        ``(labels, keys, names)``: label by run id, the parameter keys used in the labels, short name by key.
     """
     flat = {r["run_id"]: flat_params(r.get("params") or {}) for r in records}
     keys: list[str] = []
@@ -273,6 +364,20 @@ def _recorded_units(out_dir: Path, records: list[dict], data: dict) -> dict[str,
 
 
 def with_unit(text: str, unit: str) -> str:
+    """Append a unit in brackets to an axis title (``"alpha [deg]"``).
+
+    Parameters
+    ----------
+    text : str
+        The title.
+    unit : str
+        The unit; an empty string leaves the title as it is.
+
+    Returns
+    -------
+    str
+        The title with its unit.
+    """
     return f"{text} [{unit}]" if unit else text
 
 
@@ -287,14 +392,41 @@ class Store:
         self.arrays: dict[str, list] = {}
 
     def put(self, key: str, values) -> str:
+        """Store an array once under ``key`` and return its reference.
+
+        Parameters
+        ----------
+        key : str
+            The array's key; an array already stored under it is kept.
+        values : list or numpy.ndarray, shape (n,)
+            The values; an array is rounded to about 5 significant digits of its scale (NaN becomes None).
+
+        Returns
+        -------
+        str
+            ``"@" + key``, the reference a trace uses instead of the values.
+        """
         if key not in self.arrays:
             self.arrays[key] = values if isinstance(values, list) else _round(values)
         return "@" + key
 
 
 class Fig:
-    """A figure of ``rows`` x ``cols`` cells, each with its own axes (``matches`` ties the x axes of stacked time
-    panels together)."""
+    """A plotly figure of ``rows`` x ``cols`` cells, each with its own axes.
+
+    Parameters
+    ----------
+    title : str
+        The figure's title (HTML-escaped in the spec).
+    rows, cols : int, optional
+        The grid of cells; cell ``k`` (1-based, row-major) has axes ``x{k}``/``y{k}``.
+    height : int, optional
+        The height [px]; by default from the number of rows (520 for a figure not ``"2d"``).
+    share_x : bool, optional
+        Tie the x axes of stacked cells (``cols == 1``) to the first (``matches``), as time panels need.
+    kind : str, optional
+        ``"2d"`` for cartesian cells; anything else (a 3-D figure) skips the cell axes.
+    """
 
     def __init__(self, title: str, rows: int = 1, cols: int = 1, height: int | None = None, share_x: bool = True,
                  kind: str = "2d") -> None:
@@ -319,27 +451,93 @@ class Fig:
 
     @staticmethod
     def ax(k: int) -> tuple[str, str]:
+        """The plotly axis names of cell ``k``.
+
+        Parameters
+        ----------
+        k : int
+            The cell, 1-based.
+
+        Returns
+        -------
+        tuple of str
+            ``(x axis, y axis)``: ``("x", "y")`` for cell 1, ``("x{k}", "y{k}")`` otherwise.
+        """
         return ("x", "y") if k == 1 else (f"x{k}", f"y{k}")
 
     def axis(self, k: int, which: str) -> dict:
+        """The layout dict of one axis of cell ``k`` (edited in place to set a title or range).
+
+        Parameters
+        ----------
+        k : int
+            The cell, 1-based.
+        which : {"x", "y"}
+            The axis.
+
+        Returns
+        -------
+        dict
+            The axis' layout entry.
+        """
         return self.layout[(which + "axis") if k == 1 else f"{which}axis{k}"]
 
     def add(self, trace: dict, k: int = 1) -> None:
+        """Add a trace to cell ``k`` (a ``"2d"`` figure sets the trace's axes).
+
+        Parameters
+        ----------
+        trace : dict
+            A plotly trace.
+        k : int, optional
+            The cell, 1-based.
+        """
         if self.kind == "2d":
             trace["xaxis"], trace["yaxis"] = self.ax(k)
         self.traces.append(trace)
 
     def hline(self, k: int, y: float, colour: str = LIMIT_COLOUR, dash: str = "longdash") -> None:
+        """Draw a horizontal line across cell ``k`` (a limit).
+
+        Parameters
+        ----------
+        k : int
+            The cell, 1-based.
+        y : float
+            The height of the line [unit of the cell's y axis].
+        colour : str, optional
+            The line colour (CSS).
+        dash : str, optional
+            The plotly dash style.
+        """
         xr, yr = self.ax(k)
         self.shapes.append({"type": "line", "xref": f"{xr} domain", "x0": 0, "x1": 1, "yref": yr, "y0": y, "y1": y,
                             "line": {"color": colour, "width": 1.2, "dash": dash}})
 
     def band(self, k: int, y0: float, y1: float, fill: str = "rgba(0,0,0,0.10)") -> None:
+        """Shade a horizontal band across cell ``k`` (a tolerance band), below the traces.
+
+        Parameters
+        ----------
+        k : int
+            The cell, 1-based.
+        y0, y1 : float
+            The band's bounds [unit of the cell's y axis].
+        fill : str, optional
+            The fill colour (CSS).
+        """
         xr, yr = self.ax(k)
         self.shapes.append({"type": "rect", "xref": f"{xr} domain", "x0": 0, "x1": 1, "yref": yr, "y0": y0,
                             "y1": y1, "fillcolor": fill, "line": {"width": 0}, "layer": "below"})
 
     def spec(self) -> dict:
+        """The plotly figure: ``{"data": traces, "layout": layout}``.
+
+        Returns
+        -------
+        dict
+            The figure, JSON-serialisable (arrays may be ``"@key"`` references into a :class:`Store`).
+        """
         layout = {"title": {"text": html.escape(self.title), "font": {"size": 14}}, "height": self.height,
                   "margin": {"l": 70, "r": 20, "t": 40, "b": 45}, "legend": {"font": {"size": 10}},
                   "shapes": self.shapes, "meta": {"rows": self.rows, "cols": self.cols, "kind": self.kind},
@@ -380,6 +578,17 @@ class Limits:
         self.lower: dict[float, float] = {}
 
     def add(self, side: str, value, tol: float = 0.0) -> None:
+        """Add a limit (a non-finite or missing value is ignored; the same limit keeps its widest tolerance).
+
+        Parameters
+        ----------
+        side : {"upper", "lower"}
+            Which side of the signal the limit bounds.
+        value : float or None
+            The limit [the signal's unit].
+        tol : float, optional
+            The criterion's tolerance beyond the limit [the signal's unit].
+        """
         if value is None or not math.isfinite(float(value)):
             return
         d = self.upper if side == "upper" else self.lower
@@ -387,8 +596,20 @@ class Limits:
 
 
 def criterion_limits(c) -> list[tuple[str, float, float]]:
-    """``(side, limit, tolerance)`` of a criterion config in its signal's unit (empty where the value is not in
-    signal units)."""
+    """The limits a criterion draws on its signal, in the signal's unit.
+
+    Parameters
+    ----------
+    c : criterion config
+        A criterion of the campaign file (``kind`` ``max``, ``min``, ``time_outside`` and ``settling`` with a numeric
+        target have limits in signal units; other kinds none).
+
+    Returns
+    -------
+    list of tuple
+        ``(side, limit, tolerance)`` with side ``"upper"`` or ``"lower"`` [signal unit]; empty where the criterion's
+        value is not in signal units.
+    """
     tol = float(getattr(c, "tolerance", 0.0) or 0.0)
     if c.kind == "max":
         out = [("upper", c.limit, tol)]
@@ -406,7 +627,21 @@ def criterion_limits(c) -> list[tuple[str, float, float]]:
 
 
 def value_unit(kind: str, signal_unit: str) -> str:
-    """The unit of a criterion's value and margin."""
+    """The unit of a criterion's value and margin.
+
+    Parameters
+    ----------
+    kind : str
+        The criterion kind.
+    signal_unit : str
+        The unit of the criterion's signal.
+
+    Returns
+    -------
+    str
+        ``"s"`` for time-valued kinds (``time_outside``, ``settling``, ``plausible``), ``"fraction of steps"`` for
+        ``filter_health``, ``""`` for ``overshoot``, else ``signal_unit``.
+    """
     if kind in ("time_outside", "settling", "plausible"):
         return "s"
     if kind == "filter_health":
@@ -417,6 +652,21 @@ def value_unit(kind: str, signal_unit: str) -> str:
 
 
 class Panel:
+    """A time-history panel of the report: signals drawn together, with their limits.
+
+    Parameters
+    ----------
+    title : str
+        The panel's title.
+    signals : list of str
+        The columns drawn (``block.port``).
+    max_runs : int
+        At most this many runs are drawn.
+    y_range : sequence of float, optional
+        ``(low, high)`` of the y axis [signal unit] when the panel has one axis; automatic by default.
+    auto : bool, optional
+        True for a panel the report added on its own (a criterion signal), False for a configured plot.
+    """
     def __init__(self, title: str, signals: list[str], max_runs: int, y_range=None, auto: bool = False) -> None:
         self.title, self.signals, self.max_runs, self.y_range, self.auto = title, list(signals), max_runs, y_range, auto
         self.limits: dict[str, Limits] = {s: Limits() for s in signals}
@@ -445,7 +695,21 @@ def _axis_groups(signals: list[str], units: dict[str, str], pairs: dict[str, str
 
 
 class Report:
-    """Everything the page shows, computed from a results folder (see :func:`build_report`)."""
+    """Everything the page shows, computed from a results folder (see :func:`build_report`).
+
+    Only the time series of the drawn runs (``[report] max_overlay_runs``, worst margin first) are read.
+
+    Parameters
+    ----------
+    out_dir : pathlib.Path
+        The results folder (``campaign.json``, ``runs/<run_id>/``).
+    info : dict
+        The contents of ``campaign.json``.
+    model : testbed.campaign.schema.CampaignFile
+        The campaign's validated model.
+    records : list of dict
+        The runs' records (``run.json`` of each run).
+    """
 
     def __init__(self, out_dir: Path, info: dict, model, records: list[dict]) -> None:
         from testbed.campaign.evaluate import STATUSES
@@ -572,6 +836,21 @@ class Report:
 
     # -- the run's own series, once in the store
     def series_ref(self, run_id: str, col: str) -> tuple[str, str] | None:
+        """Store a run's series once (unwrapped, decimated) and return its references.
+
+        Parameters
+        ----------
+        run_id : str
+            The run.
+        col : str
+            The column (``block.port``).
+
+        Returns
+        -------
+        tuple of str or None
+            ``("@time key", "@series key")`` for a trace's ``x`` and ``y``; None when the run's data or the column is
+            missing.
+        """
         res = self.data.get(run_id)
         if res is None or col not in res.columns:
             return None
@@ -587,7 +866,20 @@ class Report:
         return "@" + self.time_key[key], "@" + key
 
     def display_series(self, run_id: str, col: str):
-        """(t, y) as displayed (unwrapped), full resolution, for the violation fills."""
+        """A run's series as displayed (unwrapped), full resolution, for the violation fills.
+
+        Parameters
+        ----------
+        run_id : str
+            The run (its time series must be loaded).
+        col : str
+            The column (``block.port``).
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            ``(t, y)``, each of shape (n,): time [s] and the values [the column's unit].
+        """
         res = self.data[run_id]
         return np.asarray(res.time, float), continuous(res[col], self.units.get(col, ""))
 
@@ -633,7 +925,30 @@ class Report:
 
     def time_figure(self, title: str, signals: list[str], runs: list[dict], limits: dict[str, Limits] | None = None,
                     y_range=None, twin_of: dict | None = None, shade: bool = True) -> Fig | None:
-        """One panel: the signals of ``runs`` split into one axis per unit; colour: run; line style: signal."""
+        """One panel: the signals of ``runs`` split into one axis per unit; colour: run; line style: signal.
+
+        Parameters
+        ----------
+        title : str
+            The panel's title.
+        signals : list of str
+            The columns to draw; those no run recorded are left out.
+        runs : list of dict
+            The runs' records to draw.
+        limits : dict of str to Limits, optional
+            The limits drawn per signal.
+        y_range : sequence of float, optional
+            ``(low, high)`` of the y axis [signal unit], used when the panel has a single axis.
+        twin_of : dict of str to str, optional
+            Run id -> the run id of its twin (the unfiltered run of the same draw), drawn in grey.
+        shade : bool, optional
+            Shade where a claim meant to hold went beyond its limit.
+
+        Returns
+        -------
+        Fig or None
+            The figure, or None when no run recorded any of the signals.
+        """
         present = [s for s in signals if any(s in self.data.get(r["run_id"], _EMPTY).columns for r in runs)]
         if not present:
             return None
@@ -676,6 +991,20 @@ class Report:
         return fig
 
     def add_fig(self, fid: str, fig: Fig | None) -> str | None:
+        """Register a figure's spec under ``fid`` in ``figs``, with its caption.
+
+        Parameters
+        ----------
+        fid : str
+            The figure's id in the page.
+        fig : Fig or None
+            The figure; None registers nothing.
+
+        Returns
+        -------
+        str or None
+            ``fid``, or None when ``fig`` is None.
+        """
         if fig is None:
             return None
         self.figs[fid] = fig.spec()
@@ -752,13 +1081,26 @@ def _length_to_m(unit: str) -> float | None:
 
 
 def vehicles(columns: list[str], units: dict[str, str]) -> list[dict]:
-    """The recorded positions: per block ``{"block", "dims": 2 | 3, "x", "y"[, "z"], "terrain"}``.
+    """The recorded positions, per block.
 
     3-D: JSBSim latitude, longitude and altitude (``position/lat-geod-deg`` or ``lat-gc-deg``,
-    ``position/long-gc-deg``, ``position/h-sl-ft``), or ports ``x``, ``y``, ``z`` in a length unit.  2-D (a
-    vertical profile): JSBSim ``position/distance-from-start-mag-mt`` with the altitude, or ports ``x`` and ``y``.
-    A recorded terrain elevation (a column with ``terrain`` or ``elevation`` in its name, in a length unit) is drawn
-    under the path.
+    ``position/long-gc-deg``, ``position/h-sl-ft`` or ``h-sl-meters``), or ports ``x``, ``y``, ``z`` in a length
+    unit.  2-D (a vertical profile): JSBSim ``position/distance-from-start-mag-mt`` with the altitude, or ports ``x``
+    and ``y``.  A recorded terrain elevation (a column with ``terrain`` or ``elevation`` in its name, in a length unit)
+    is drawn under the path.
+
+    Parameters
+    ----------
+    columns : list of str
+        The recorded columns (``block.port``).
+    units : dict of str to str
+        Column -> recorded unit (a length unit is one of ``m``, ``ft``, ``km``).
+
+    Returns
+    -------
+    list of dict
+        Per block with a position ``{"block", "dims": 2 or 3, "x", "y"[, "z", "geo"], "terrain"}``: the column
+        names of the coordinates and of the terrain (or None).
     """
     cols = set(columns)
     blocks = list(dict.fromkeys(c.split(".", 1)[0] for c in columns))
@@ -787,7 +1129,18 @@ def vehicles(columns: list[str], units: dict[str, str]) -> list[dict]:
 
 
 def build_sections(rep: Report) -> dict:
-    """Compute every figure (into ``rep.figs``) and the tables the template shows."""
+    """Compute every figure (into ``rep.figs``) and the tables the template shows.
+
+    Parameters
+    ----------
+    rep : Report
+        The report's content.
+
+    Returns
+    -------
+    dict
+        The sections by name, as the template ``report.html.j2`` reads them.
+    """
     m = rep.model
     out: dict = {}
     # -- time histories
@@ -1403,23 +1756,80 @@ def _plotly_packed() -> tuple[str, str]:
 
 
 def payload(rep: Report) -> dict:
-    """The data the page's script reads: every figure and the arrays they share."""
+    """The data the page's script reads: every figure and the arrays they share.
+
+    Parameters
+    ----------
+    rep : Report
+        The report, its sections built.
+
+    Returns
+    -------
+    dict
+        ``{"figs": {id: plotly figure}, "arrays": {key: list}}``.
+    """
     return {"figs": rep.figs, "arrays": rep.store.arrays}
 
 
 def embedded_data(text: str) -> dict:
-    """The figures and arrays embedded in a report.html (``{"figs": {id: plotly figure}, "arrays": {key: list}}``;
-    a trace's ``"@key"`` stands for ``arrays[key]``)."""
+    """Read back the figures and arrays embedded in a report.html.
+
+    Parameters
+    ----------
+    text : str
+        The page's HTML.
+
+    Returns
+    -------
+    dict
+        ``{"figs": {id: plotly figure}, "arrays": {key: list}}``; a trace's ``"@key"`` stands for ``arrays[key]``.
+    """
     b64 = text.split('<script id="data-gz" type="application/octet-stream">', 1)[1].split("</script>", 1)[0]
     return json.loads(gzip.decompress(base64.b64decode(b64)))
 
 
 def build_report(out_dir: Path, info: dict, model, records: list[dict]) -> tuple[Report, dict]:
+    """Compute the report's content and sections.
+
+    Parameters
+    ----------
+    out_dir : pathlib.Path
+        The results folder.
+    info : dict
+        The contents of ``campaign.json``.
+    model : testbed.campaign.schema.CampaignFile
+        The campaign's validated model.
+    records : list of dict
+        The runs' records.
+
+    Returns
+    -------
+    tuple
+        ``(Report, sections)``, the sections as :func:`build_sections` returns them.
+    """
     rep = Report(out_dir, info, model, records)
     return rep, build_sections(rep)
 
 
 def build_report_html(out_dir: Path, campaign_info: dict, model, records: list[dict]) -> str:
+    """Render the self-contained report page (plotly.js and the data inlined, gzip + base64).
+
+    Parameters
+    ----------
+    out_dir : pathlib.Path or str
+        The results folder.
+    campaign_info : dict
+        The contents of ``campaign.json``.
+    model : testbed.campaign.schema.CampaignFile
+        The campaign's validated model.
+    records : list of dict
+        The runs' records.
+
+    Returns
+    -------
+    str
+        The HTML of ``report.html``.
+    """
     from jinja2 import Environment, PackageLoader
 
     rep, sec = build_report(Path(out_dir), campaign_info, model, records)
@@ -1435,6 +1845,23 @@ def build_report_html(out_dir: Path, campaign_info: dict, model, records: list[d
 
 
 def load_records(out_dir: Path) -> tuple[dict, list[dict]]:
+    """Read a results folder's ``campaign.json`` and the ``run.json`` of each run (without its resolved ``spec``).
+
+    Parameters
+    ----------
+    out_dir : pathlib.Path
+        The results folder.
+
+    Returns
+    -------
+    tuple
+        ``(info, records)``: the campaign's info and the records of the runs whose ``run.json`` exists.
+
+    Raises
+    ------
+    ConfigurationError
+        When the folder has no ``campaign.json``.
+    """
     from testbed.core.errors import ConfigurationError
 
     info_path = out_dir / "campaign.json"
@@ -1452,6 +1879,21 @@ def load_records(out_dir: Path) -> tuple[dict, list[dict]]:
 
 
 def load_model(info: dict, campaign=None):
+    """The campaign model of a results folder.
+
+    Parameters
+    ----------
+    info : dict
+        The contents of ``campaign.json``; its ``source`` is validated again, relative paths against the folder of
+        its ``file``.
+    campaign : Campaign, optional
+        A loaded campaign: its model is used as it is.
+
+    Returns
+    -------
+    testbed.campaign.schema.CampaignFile
+        The validated model.
+    """
     from testbed.campaign.schema import CampaignFile
 
     if campaign is not None:
@@ -1461,7 +1903,20 @@ def load_model(info: dict, campaign=None):
 
 
 def write_report(out_dir: str | Path, campaign=None) -> Path:
-    """(Re)build ``report.html`` from the files in a results folder."""
+    """(Re)build ``report.html`` from the files in a results folder.
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path
+        The results folder.
+    campaign : Campaign, optional
+        The loaded campaign; by default its model is read back from ``campaign.json``.
+
+    Returns
+    -------
+    pathlib.Path
+        The path of the written ``report.html``.
+    """
     out_dir = Path(out_dir)
     info, records = load_records(out_dir)
     model = load_model(info, campaign)
