@@ -82,7 +82,31 @@ def open_fdm(aircraft: str, aircraft_path: str | Path | None, properties: dict |
              dt: float = 1.0 / 120.0):
     """A loaded FGFDMExec of ``aircraft`` (a wheel model or a folder of ``aircraft_path``) writing into ``workdir``.
 
-    Returns ``(fdm, model_xml_path, aircraft_data)``.
+    Output is disabled; the properties of the aircraft's ``aircraft.toml`` and then ``properties`` are written.
+
+    Parameters
+    ----------
+    aircraft : str
+        A JSBSim wheel model or a folder of ``aircraft_path``'s ``aircraft/``.
+    aircraft_path : str or pathlib.Path or None
+        The folder holding ``aircraft/``; None for the testbed data root (``aircraft_data.PROJECT_ROOT``).
+    properties : dict or None
+        Constant property writes, after those of the aircraft's ``aircraft.toml``.
+    workdir : str
+        JSBSim's output folder.
+    dt : float, optional
+        The integration step [s].
+
+    Returns
+    -------
+    tuple
+        ``(fdm, model_xml_path, aircraft_data)``: the loaded ``jsbsim.FGFDMExec``, the path of the model's XML and
+        the aircraft's ``aircraft.toml`` data (None for a wheel model without one).
+
+    Raises
+    ------
+    ConfigurationError
+        When JSBSim cannot load the model.
     """
     import jsbsim
 
@@ -168,7 +192,17 @@ def alpha_table_range(xml_path: Path) -> tuple[float, float] | None:
     JSBSim holds a table's end values beyond its last breakpoint (it does not
     extrapolate), so outside this interval the aerodynamics are not physical.
     Tables with fewer than four alpha breakpoints (switches, small schedules)
-    are ignored.  ``None`` when no table is indexed by alpha.
+    are ignored.
+
+    Parameters
+    ----------
+    xml_path : pathlib.Path
+        The aircraft's JSBSim model file.
+
+    Returns
+    -------
+    tuple of float or None
+        ``(low, high)`` [rad]; None when no table is indexed by alpha (or the file cannot be read).
     """
     tables = [bp for bp in _table_breakpoints(xml_path, _ALPHA_PROPS) if len(bp) >= 4]
     if not tables:
@@ -178,21 +212,60 @@ def alpha_table_range(xml_path: Path) -> tuple[float, float] | None:
 
 
 def mach_breakpoints(xml_path: Path) -> list[float]:
-    """Mach numbers at which the model's aerodynamic tables have breakpoints (may be empty)."""
+    """Mach numbers at which the model's aerodynamic tables have breakpoints.
+
+    Parameters
+    ----------
+    xml_path : pathlib.Path
+        The aircraft's JSBSim model file.
+
+    Returns
+    -------
+    list of float
+        The Mach breakpoints, ascending, without duplicates (may be empty).
+    """
     return sorted({round(b, 6) for bp in _table_breakpoints(xml_path, {"velocities/mach": 1.0}) for b in bp})
 
 
 def elevator_breakpoints(xml_path: Path) -> list[float]:
-    """Elevator positions [rad] at which the model's aerodynamic tables have breakpoints (may be empty)."""
+    """Elevator positions at which the model's aerodynamic tables have breakpoints.
+
+    Tables indexed by ``fcs/elevator-pos-deg`` are converted to rad.
+
+    Parameters
+    ----------
+    xml_path : pathlib.Path
+        The aircraft's JSBSim model file.
+
+    Returns
+    -------
+    list of float
+        The elevator positions [rad], ascending, without duplicates (may be empty).
+    """
     props = {"fcs/elevator-pos-rad": 1.0, "fcs/elevator-pos-deg": math.pi / 180.0}
     return sorted({round(b, 9) for bp in _table_breakpoints(xml_path, props) for b in bp})
 
 
 def elevator_map(fdm, frames: int = 60, n: int = 41) -> tuple[np.ndarray, np.ndarray]:
-    """Static map pitch command -> elevator surface position [rad], measured with the pitch trim at zero.
+    """Static map pitch command -> elevator surface position, measured with the pitch trim at zero.
 
     The aircraft must be airborne and trimmed (the sweep runs the model for
-    ``n * frames`` frames; only the FCS output is used).
+    ``n * frames`` frames; only the FCS output is used).  The pitch trim is restored afterwards.
+
+    Parameters
+    ----------
+    fdm : jsbsim.FGFDMExec
+        The loaded, trimmed model.
+    frames : int, optional
+        Frames run per command before the surface position is read.
+    n : int, optional
+        Number of commands, evenly spaced over [-1, 1].
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(commands, positions)``, each of shape (n,): ``fcs/elevator-cmd-norm`` [normalized] and
+        ``fcs/elevator-pos-rad`` [rad].
     """
     trim = fdm["fcs/pitch-trim-cmd-norm"]
     fdm["fcs/pitch-trim-cmd-norm"] = 0.0
@@ -224,6 +297,9 @@ class AeroProbe:
         changed by more than ``tol`` (relative) over ``settle_frames`` frames.  Slow FCS surfaces
         (an actuator with a long travel time) need the long settling; elsewhere it stops early.  The
         fuel is frozen (``propulsion/fuel_freeze``): the mass and centre of gravity stay as loaded.
+    tol : float
+        Relative change of the aerodynamic force and moment below which the probe has settled (relative to
+        ``1 + max |value|``, the values in lbf and lbf ft).
     """
 
     def __init__(self, fdm, settle_frames: int = 12, max_frames: int = 480, tol: float = 1e-5) -> None:
@@ -240,6 +316,21 @@ class AeroProbe:
                                                  "moments/l-aero-lbsft", "forces/fbx-aero-lbs")]
 
     def set_state(self, h: float, vt: float, alpha: float, q: float = 0.0, p: float = 0.0, phi: float = 0.0) -> None:
+        """Impose a state through JSBSim's initial conditions (sideslip, flight-path angle and yaw rate zero).
+
+        Parameters
+        ----------
+        h : float
+            Altitude above sea level [ft].
+        vt : float
+            True airspeed [ft/s].
+        alpha : float
+            Angle of attack [rad].
+        q, p : float, optional
+            Pitch and roll rate [rad/s].
+        phi : float, optional
+            Bank angle [rad].
+        """
         f = self.fdm
         f["ic/h-sl-ft"] = h
         f["ic/vt-fps"] = vt
@@ -254,7 +345,32 @@ class AeroProbe:
 
     def measure(self, h: float, vt: float, alpha: float, *, elevator: float = 0.0, aileron: float = 0.0,
                 q: float = 0.0, p: float = 0.0, phi: float = 0.0) -> dict[str, float]:
-        """Forces at the state with the pitch / roll commands held (trim commands are left as they are)."""
+        """Forces at the state with the pitch / roll commands held (trim commands are left as they are).
+
+        The state is re-imposed every frame until the aerodynamic force and moment settle (see the class); a probe
+        that does not settle within ``max_frames`` is counted in ``unsettled``.
+
+        Parameters
+        ----------
+        h : float
+            Altitude above sea level [ft].
+        vt : float
+            True airspeed [ft/s].
+        alpha : float
+            Angle of attack [rad].
+        elevator, aileron : float, optional
+            The normalized elevator and aileron commands (``fcs/elevator-cmd-norm``, ``fcs/aileron-cmd-norm``).
+        q, p : float, optional
+            Pitch and roll rate [rad/s].
+        phi : float, optional
+            Bank angle [rad].
+
+        Returns
+        -------
+        dict of str to float
+            The probed properties by JSBSim name: body-axis aerodynamic forces [lbf] and moments [lbf ft], ``qbar``
+            [psf], ``vt`` [ft/s], alpha [rad], alpha rate [rad/s], elevator position [rad] and propulsive x force [lbf].
+        """
         f = self.fdm
         f["fcs/elevator-cmd-norm"] = elevator
         f["fcs/aileron-cmd-norm"] = aileron
@@ -281,7 +397,20 @@ class AeroProbe:
 # The coefficient model
 # --------------------------------------------------------------------------------------------------
 def hat_weights(nodes: np.ndarray, x: float) -> np.ndarray:
-    """Weights of piecewise-linear interpolation between ``nodes`` at ``x`` (clamped to the end nodes)."""
+    """Weights of piecewise-linear interpolation between ``nodes`` at ``x`` (clamped to the end nodes).
+
+    Parameters
+    ----------
+    nodes : numpy.ndarray, shape (n,)
+        The nodes, ascending.
+    x : float
+        The point [unit of the nodes].
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The weights (at most two non-zero, summing to 1).
+    """
     nodes = np.asarray(nodes, float)
     w = np.zeros(nodes.size)
     if nodes.size == 1:
@@ -295,12 +424,43 @@ def hat_weights(nodes: np.ndarray, x: float) -> np.ndarray:
 
 
 def cheb_fit(x: np.ndarray, y: np.ndarray, lo: float, hi: float, degree: int) -> np.ndarray:
-    """Least-squares Chebyshev coefficients of ``y(x)`` on ``[lo, hi]`` (x mapped to [-1, 1])."""
+    """Least-squares Chebyshev coefficients of ``y(x)`` on ``[lo, hi]`` (x mapped to [-1, 1]).
+
+    Parameters
+    ----------
+    x, y : numpy.ndarray, shape (n,)
+        The samples.
+    lo, hi : float
+        The interval of the series [unit of ``x``].
+    degree : int
+        The degree of the series.
+
+    Returns
+    -------
+    numpy.ndarray, shape (degree + 1,)
+        The coefficients, lowest degree first.
+    """
     t = (2.0 * np.asarray(x, float) - (lo + hi)) / (hi - lo)
     return np.polynomial.chebyshev.chebfit(t, np.asarray(y, float), degree)
 
 
 def cheb_eval(c: np.ndarray, x, lo: float, hi: float):
+    """A Chebyshev series on ``[lo, hi]`` at ``x`` (clamped to the interval).
+
+    Parameters
+    ----------
+    c : numpy.ndarray, shape (degree + 1,)
+        The coefficients, lowest degree first (:func:`cheb_fit`).
+    x : float or numpy.ndarray
+        The points [unit of ``lo``, ``hi``].
+    lo, hi : float
+        The interval of the series.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        The series' values, of the shape of ``x``.
+    """
     t = (2.0 * np.clip(np.asarray(x, float), lo, hi) - (lo + hi)) / (hi - lo)
     return np.polynomial.chebyshev.chebval(t, c)
 
@@ -349,8 +509,12 @@ class AeroModel:
     steps : tuple of float
         Alphas [rad] where the probed coefficients jump; each adds a smoothed step (width
         ``step_width``) to the series' basis after the Chebyshev polynomials.
+    step_width : float
+        Width [rad] of the smoothed steps (:func:`step_function`).
     fit_rms : dict
         RMS fit residual per coefficient (over all probes).
+    jsbsim_version : str
+        The JSBSim version the data were measured with (empty when unknown).
     pitch_adot : dict of str -> ndarray, shape (nM, degree + 1), or None
         The alpha-rate derivatives per unit ``alpha' c / (2 V)``, from a probe banked 60 deg (the same state
         with another alpha rate); the other series hold the coefficients at zero alpha rate.
@@ -360,7 +524,9 @@ class AeroModel:
         ``A`` is ``qbar + T / A``; the c172p's 6.25 ft propeller gives 1 / 30.7 ft^2, identified 1 / 30.4),
         identified from the elevator's effect at two throttle settings; zero for a jet.  The elevator part
         of the ``Cm`` tables (relative to the neutral node) is stored without the slipstream (divided by the
-        probes' ``1 + kappa T_p / qbar``); ``probe_thrust`` (nM,) is that thrust [lbf] per Mach node.
+        probes' ``1 + kappa T_p / qbar``).
+    probe_thrust : ndarray, shape (nM,), or None
+        The thrust of the probes [lbf] per Mach node, where ``slipstream`` is not zero.
     fcs : dict or None
         With the aircraft's own flight-control laws engaged: the pitch law identified through JSBSim
         (:func:`identify_fcs`); ``None`` when the filter commands the surface (the FCS a static map).
@@ -410,14 +576,40 @@ class AeroModel:
         return i, (x - m[i]) / (m[i + 1] - m[i])
 
     def series(self, table: np.ndarray, mach: float) -> np.ndarray:
-        """The Chebyshev coefficients of ``table`` (shape (nM, ..., degree+1)) at a Mach number."""
+        """The series of ``table`` at a Mach number (linear between the Mach nodes, clamped to the end nodes).
+
+        Parameters
+        ----------
+        table : numpy.ndarray, shape (nM, ..., n)
+            Per Mach node the coefficients (Chebyshev, then step amplitudes).
+        mach : float
+            The Mach number.
+
+        Returns
+        -------
+        numpy.ndarray, shape (..., n)
+            The interpolated coefficients.
+        """
         i, w = self._blend(mach)
         if self.mach.size == 1:
             return table[0]
         return (1.0 - w) * table[i] + w * table[i + 1]
 
     def evaluate(self, c: np.ndarray, alpha):
-        """A series ``c`` (Chebyshev coefficients, then step amplitudes) at ``alpha`` (clamped)."""
+        """A series ``c`` (Chebyshev coefficients, then step amplitudes) at ``alpha`` (clamped to the fitted interval).
+
+        Parameters
+        ----------
+        c : numpy.ndarray, shape (degree + 1 + len(steps),)
+            The series.
+        alpha : float or numpy.ndarray
+            Angle of attack [rad].
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The series' values, of the shape of ``alpha``.
+        """
         K1 = self.degree + 1
         a = np.clip(np.asarray(alpha, float), self.alpha_lo, self.alpha_hi)
         out = cheb_eval(c[:K1], a, self.alpha_lo, self.alpha_hi)
@@ -426,19 +618,66 @@ class AeroModel:
         return out
 
     def coefficient(self, name: str, alpha, mach: float, d: float = 0.0, qh: float = 0.0, aileron: float = 0.0):
-        """``CX``, ``CZ`` or ``Cm`` at ``alpha`` [rad], the surface position ``d`` [rad], ``qh`` and the aileron."""
+        """A pitch-axis coefficient at a flight condition.
+
+        Parameters
+        ----------
+        name : {"CX", "CZ", "Cm"}
+            The body-axis force coefficient or the pitching-moment coefficient.
+        alpha : float or numpy.ndarray
+            Angle of attack [rad].
+        mach : float
+            Mach number.
+        d : float, optional
+            Elevator surface position [rad] (interpolated between the elevator nodes).
+        qh : float, optional
+            Non-dimensional pitch rate ``q cbar / (2 V)``.
+        aileron : float, optional
+            Normalized aileron command (its direct effect on the pitch coefficients).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The coefficient, of the shape of ``alpha``.
+        """
         w = hat_weights(self.elevator_nodes, d)
         c = w @ self.series(self.pitch[name], mach)
         return (self.evaluate(c, alpha) + self.evaluate(self.series(self.pitch_q[name], mach), alpha) * qh
                 + self.evaluate(self.series(self.pitch_a[name], mach), alpha) * aileron)
 
     def lift(self, alpha, mach: float, d: float = 0.0):
-        """Lift coefficient ``CL = -CZ cos(alpha) + CX sin(alpha)`` (stability axes, no pitch rate)."""
+        """Lift coefficient ``CL = -CZ cos(alpha) + CX sin(alpha)`` (stability axes, no pitch rate).
+
+        Parameters
+        ----------
+        alpha : float or numpy.ndarray
+            Angle of attack [rad].
+        mach : float
+            Mach number.
+        d : float, optional
+            Elevator surface position [rad].
+
+        Returns
+        -------
+        float or numpy.ndarray
+            ``CL``, of the shape of ``alpha``.
+        """
         a = np.asarray(alpha, float)
         return -self.coefficient("CZ", a, mach, d) * np.cos(a) + self.coefficient("CX", a, mach, d) * np.sin(a)
 
     def surface(self, u_eff):
-        """Elevator surface position [rad] for an effective command ``u + trim`` (the static map)."""
+        """Elevator surface position for an effective command ``u + trim`` (the static map).
+
+        Parameters
+        ----------
+        u_eff : float or numpy.ndarray
+            The effective normalized pitch command.
+
+        Returns
+        -------
+        float or numpy.ndarray
+            The surface position [rad] (held at the map's ends beyond them).
+        """
         return np.interp(u_eff, self.elevator_cmd, self.elevator_pos)
 
     @property
@@ -467,6 +706,10 @@ def identify_aero(aircraft: str, *, aircraft_path: str | Path | None = None, pro
         Constant writes (``{"fcs/fbw-override": 1}``), after those of the aircraft's ``aircraft.toml``.
     mach : tuple of float
         Mach nodes (probed at ``h_ref``).
+    aircraft_path : str or pathlib.Path, optional
+        The folder holding ``aircraft/``; default the testbed data root (``aircraft_data.PROJECT_ROOT``).
+    h_ref : float
+        Altitude of the probes [ft].
     alpha_range : (float, float), optional
         Fitted interval [rad]; default the interval of the model's own aerodynamic tables.
     alpha_step_deg : float
@@ -478,6 +721,8 @@ def identify_aero(aircraft: str, *, aircraft_path: str | Path | None = None, pro
         model's own table breakpoints are always probed).
     q_probe, p_probe : float
         Pitch and roll rate of the rate-derivative probes [rad/s].
+    settle_frames : int
+        Frames run at least at each re-imposed probe state (:class:`AeroProbe`).
     step_width : float
         Width [rad] of the smoothed steps that stand for jumps of the coefficients in alpha.
     throttle : float, optional
@@ -487,6 +732,11 @@ def identify_aero(aircraft: str, *, aircraft_path: str | Path | None = None, pro
         a model error that the validation measures.
     progress : callable, optional
         ``progress(text)`` for status lines.
+
+    Returns
+    -------
+    AeroModel
+        The measured design data.
     """
     import jsbsim
 
@@ -700,7 +950,22 @@ def _cheb_matrix(alpha: np.ndarray, lo: float, hi: float, K: int) -> np.ndarray:
 
 
 def step_function(alpha, center: float, width: float):
-    """Smoothed unit step ``(1 + tanh((alpha - center) / width)) / 2`` (numpy or casadi)."""
+    """Smoothed unit step ``(1 + tanh((alpha - center) / width)) / 2`` (numpy or casadi).
+
+    Parameters
+    ----------
+    alpha : float, numpy.ndarray, casadi.SX or casadi.MX
+        Angle of attack [rad].
+    center : float
+        The step's centre [rad].
+    width : float
+        The step's width [rad].
+
+    Returns
+    -------
+    float, numpy.ndarray or casadi expression
+        The step, in [0, 1], of the type and shape of ``alpha``.
+    """
     import casadi as ca
 
     if isinstance(alpha, (ca.SX, ca.MX)):
@@ -750,7 +1015,18 @@ _SCALARS = ("S", "cbar", "span", "weight", "ixx", "iyy", "izz", "ixz", "alpha_lo
 
 
 def aero_to_dict(a: AeroModel) -> dict:
-    """Plain data of :class:`AeroModel` (lists of floats), the content of an ``[envelope.<name>.aero]`` table."""
+    """Plain data of :class:`AeroModel` (lists of floats), the content of an ``[envelope.<name>.aero]`` table.
+
+    Parameters
+    ----------
+    a : AeroModel
+        The design data.
+
+    Returns
+    -------
+    dict
+        The TOML-ready table (arrays as nested lists; the units those of :class:`AeroModel`).
+    """
     d = {k: float(getattr(a, k)) for k in _SCALARS}
     d.update(degree=int(a.degree), steps=[float(v) for v in a.steps], step_width=float(a.step_width),
              alpha_table=[float(v) for v in a.alpha_table], mach=a.mach.tolist(),
@@ -780,7 +1056,27 @@ def _roll_pair(d: dict, dnodes: np.ndarray) -> np.ndarray:
 
 
 def aero_from_dict(aircraft: str, properties: dict, d: dict) -> AeroModel:
-    """Inverse of :func:`aero_to_dict`."""
+    """Inverse of :func:`aero_to_dict`.
+
+    Parameters
+    ----------
+    aircraft : str
+        The aircraft name.
+    properties : dict
+        The configuration's constant property writes.
+    d : dict
+        The ``[envelope.<name>.aero]`` table.
+
+    Returns
+    -------
+    AeroModel
+        The design data.
+
+    Raises
+    ------
+    ConfigurationError
+        When the table lacks an entry or has a malformed one.
+    """
     try:
         return AeroModel(
             aircraft=aircraft, properties=dict(properties), alpha_table=tuple(d["alpha_table"]),
@@ -839,6 +1135,34 @@ def identify_fcs(aircraft: str, *, aircraft_path: str | Path | None = None, prop
     ``aileron`` names the normalized aileron position when the FCS's roll law (not the lateral stick) moves
     the aileron: the design model then reads the aileron's direct lift from it (F-16:
     ``fcs/left-aileron-pos-norm``, which equals the stick with the FCS bypassed).
+
+    Parameters
+    ----------
+    aircraft : str
+        A JSBSim wheel model or a folder of ``aircraft_path``'s ``aircraft/``.
+    aircraft_path : str or pathlib.Path, optional
+        The folder holding ``aircraft/``; default the testbed data root (``aircraft_data.PROJECT_ROOT``).
+    properties : dict, optional
+        Constant property writes, after those of the aircraft's ``aircraft.toml``.
+    command : str
+        The property of the FCS's surface-actuator command ``v`` (``fcs/pitch-scheduler``).
+    kcas : list of float
+        Calibrated airspeeds of the grid [kt].
+    altitudes : list of float
+        Altitudes of the grid [ft].
+    alphas_deg : list of float, optional
+        Angles of attack of the grid [deg]; default -10 to 30 in steps of 5.
+    stick : str, optional
+        The pilot's pitch stick property (normalized, -1 to 1).
+    surface : str, optional
+        The elevator surface position property [rad].
+    aileron : str, optional
+        The normalized aileron position the FCS's roll law moves (see above).
+    eps : tuple of float, optional
+        The half-widths of the symmetric perturbations of the stick [normalized], of alpha [rad] and of the
+        pitch rate [rad/s].
+    progress : callable, optional
+        ``progress(text)`` for status lines.
 
     Returns
     -------
