@@ -18,7 +18,21 @@ from testbed.envelope.model import PITCH_PARAMS, PITCH_STATES, ROLL_PARAMS, ROLL
 
 
 def jsbsim_outputs(axis: str = "pitch", aero=None) -> list[str]:
-    """The JSBSim properties a protection block of ``axis`` reads (``aero``: the design's, for an FCS's ports)."""
+    """The JSBSim properties a protection block of ``axis`` reads.
+
+    Parameters
+    ----------
+    axis : {"pitch", "roll"}, optional
+        The protected axis.
+    aero : AeroModel, optional
+        The design's aerodynamic data: with an FCS engaged the pitch ports differ
+        (:func:`~testbed.envelope.model.pitch_states`); default the ports of a directly commanded surface.
+
+    Returns
+    -------
+    list of str
+        The property names, sorted.
+    """
     if axis == "roll":
         return sorted({v[0] for v in ROLL_STATES.values()} | {v[0] for v in ROLL_PARAMS.values()})
     params = pitch_params(aero) if aero is not None else PITCH_PARAMS
@@ -28,7 +42,28 @@ def jsbsim_outputs(axis: str = "pitch", aero=None) -> list[str]:
 
 def connections(plant: str, protection: str, axis: str = "pitch", command: str | None = None,
                 nominal: str | None = None, aero=None) -> list[str]:
-    """``"plant.<property> -> protection.<port>"`` for every input of the protection (and its command path)."""
+    """``"plant.<property> -> protection.<port>"`` for every input of the protection (and its command path).
+
+    Parameters
+    ----------
+    plant : str
+        The name of the JSBSim block.
+    protection : str
+        The name of the protection block.
+    axis : {"pitch", "roll"}, optional
+        The protected axis (the command is ``elevator`` or ``aileron``).
+    command : str, optional
+        The plant's property the protected command drives; default ``fcs/<elevator|aileron>-cmd-norm``.
+    nominal : str, optional
+        The output (``block.port``) of the pilot's command, connected to the protection's ``<u>_nom``.
+    aero : AeroModel, optional
+        The design's aerodynamic data, for the ports of a pitch protection with an FCS engaged.
+
+    Returns
+    -------
+    list of str
+        The connections, in campaign-file syntax.
+    """
     states, params = (ROLL_STATES, ROLL_PARAMS) if axis == "roll" else \
         (pitch_states(aero), pitch_params(aero)) if aero is not None else (PITCH_STATES, PITCH_PARAMS)
     out = [f"{plant}.{prop} -> {protection}.{port}" for port, (prop, *_) in {**states, **params}.items()]
@@ -63,8 +98,28 @@ CRITERIA = (("alpha_max", "max", "plane.aero/alpha-deg", "alpha_max", 0.5),
 
 
 def reference_condition(data, trims: list[dict]) -> dict:
-    """The campaign's initial condition: the highest trimmed altitude of the grid, its middle trimmed speed
-    (room below for the floor, and the dive of an unprotected push stays airborne longest)."""
+    """The campaign's initial condition: the highest trimmed altitude of the grid, its middle trimmed speed.
+
+    The highest altitude leaves room below for the floor, and the dive of an unprotected push stays airborne
+    longest.
+
+    Parameters
+    ----------
+    data : AircraftData
+        The aircraft's data (unused: the condition comes from the trim grid).
+    trims : list of dict
+        The trim grid's points, each with ``trimmed`` (bool), ``altitude`` [ft] and ``kcas`` [kt].
+
+    Returns
+    -------
+    dict of str to float
+        ``{"ic/h-sl-ft": altitude [ft], "ic/vc-kts": calibrated airspeed [kt]}``.
+
+    Raises
+    ------
+    ValueError
+        When no point of the grid trimmed.
+    """
     ok = [t for t in trims if t.get("trimmed")]
     if not ok:
         raise ValueError("no trimmed point")
@@ -78,9 +133,34 @@ def protected_campaign(name: str, design: str, data, trims: list[dict], properti
                        expected: dict | None = None, measured: dict | None = None) -> str:
     """The text of ``campaigns/<name>_protected.toml`` (see the module docstring).
 
-    ``expected`` maps ``(manoeuvre, criterion)`` of the UNPROTECTED runs to ``"fail"`` (or ``"diverged"``
-    under the key ``(manoeuvre, "plausible")``), from a calibration run (:func:`calibrate`); ``measured``
-    maps ``(manoeuvre, bypass)`` to the worst values measured there, written into the header.
+    Parameters
+    ----------
+    name : str
+        The aircraft.
+    design : str
+        The name of the envelope design the protection block loads.
+    data : AircraftData
+        The aircraft's data; its ``limits`` (alpha [deg], Nz [g], calibrated airspeed [kt]) are the criteria's.
+    trims : list of dict
+        The trim grid's points (see :func:`reference_condition`).
+    properties : dict
+        Constant property writes of the JSBSim block.
+    aircraft_path : pathlib.Path, optional
+        The folder holding ``aircraft/``, as written into the campaign (relative to the campaign file).
+    duration : float, optional
+        The length of each run [s].
+    aero : AeroModel, optional
+        The design's aerodynamic data (the ports of a pitch protection with an FCS engaged).
+    expected : dict, optional
+        ``(manoeuvre, criterion)`` of the UNPROTECTED runs -> ``"fail"`` (or ``"diverged"`` under the key
+        ``(manoeuvre, "plausible")``), from a calibration run (:func:`calibrate`).
+    measured : dict, optional
+        ``(manoeuvre, bypass)`` -> the worst values measured there, written into the header.
+
+    Returns
+    -------
+    str
+        The campaign file's text.
     """
     lim = data.limits
     ic = reference_condition(data, trims)
@@ -175,11 +255,22 @@ def protected_campaign(name: str, design: str, data, trims: list[dict], properti
 
 
 def calibrate(path: Path, workdir: Path) -> tuple[dict, dict, list[str]]:
-    """Run a generated campaign once and return ``(expected, measured, problems)``.
+    """Run a generated campaign once and return what it measured.
 
-    ``expected``: which limit criteria the UNPROTECTED runs failed (and whether they diverged), to be
-    stated as expected failures; ``measured``: the worst alpha, Nz, airspeed and altitude per run;
-    ``problems``: protected runs that did not pass (reported to the user, never hidden).
+    Parameters
+    ----------
+    path : pathlib.Path
+        The campaign file (:func:`protected_campaign`).
+    workdir : pathlib.Path
+        The results folder of the run (no report is written).
+
+    Returns
+    -------
+    tuple
+        ``(expected, measured, problems)``. ``expected``: which limit criteria the UNPROTECTED runs failed (and
+        whether they diverged), to be stated as expected failures; ``measured``: the worst alpha [deg], Nz [g],
+        airspeed [kt] and altitude [ft] per ``(manoeuvre, bypass)``; ``problems``: protected runs that did not pass
+        (reported to the user, never hidden).
     """
     import csv
 
