@@ -35,7 +35,21 @@ KT_FPS = 1.6878098571011957
 
 
 def stall_point(aero) -> dict:
-    """``{"alpha_deg", "cl_max", "mach", "peaked"}``: the largest lift coefficient of the measured lift curve."""
+    """The largest lift coefficient of the measured lift curve (lowest Mach node, elevator neutral).
+
+    The curve is sampled at 400 angles of attack over the part of the fitted interval the model's tables cover.
+
+    Parameters
+    ----------
+    aero : AeroModel
+        The measured aerodynamics.
+
+    Returns
+    -------
+    dict
+        ``alpha_deg`` [deg] and ``cl_max`` of the largest lift coefficient, ``mach`` of the curve, and ``peaked``:
+        False when the largest value is at an end of the interval (no stall inside the tables).
+    """
     m = float(aero.mach.min())
     lo, hi = aero.alpha_table
     lo, hi = max(lo, aero.alpha_lo), min(hi, aero.alpha_hi)
@@ -46,6 +60,20 @@ def stall_point(aero) -> dict:
 
 
 def model_xml(name: str, root) -> Path | None:
+    """The JSBSim model file of an aircraft.
+
+    Parameters
+    ----------
+    name : str
+        The aircraft (a folder with an ``aircraft.toml`` naming its JSBSim model, or a JSBSim model).
+    root : str or pathlib.Path or None
+        The folder holding ``aircraft/``; None for the testbed data root (the model then taken by its name).
+
+    Returns
+    -------
+    pathlib.Path or None
+        The model's XML file; None when it cannot be found.
+    """
     from testbed.blocks.aircraft_data import PROJECT_ROOT, _resolve_paths, load_aircraft_data
 
     data = load_aircraft_data(name, root) if root is not None else None
@@ -57,7 +85,18 @@ def model_xml(name: str, root) -> Path | None:
 
 
 def vne_in_model(xml: Path | None) -> float | None:
-    """A never-exceed speed [kt] stated in the model file, if any (a ``vne`` element or attribute)."""
+    """A never-exceed speed stated in the model file, if any (a ``vne`` element or attribute).
+
+    Parameters
+    ----------
+    xml : pathlib.Path or None
+        The JSBSim model file.
+
+    Returns
+    -------
+    float or None
+        The speed [kt] as written; None when the file is missing, unreadable or states none.
+    """
     if xml is None or not Path(xml).is_file():
         return None
     try:
@@ -82,7 +121,32 @@ def vne_in_model(xml: Path | None) -> float | None:
 
 def derived_aircraft_toml(name: str, aero, trims: list[dict], properties: dict, *, nz_max=None, nz_min=None,
                           vne=None, xml: Path | None = None) -> tuple[str, list[str]]:
-    """The text of a first ``aircraft.toml`` and the list of values to review."""
+    """The text of a first ``aircraft.toml`` and the list of values to review (see the module docstring).
+
+    Parameters
+    ----------
+    name : str
+        The aircraft.
+    aero : AeroModel
+        The measured aerodynamics (stall, tables' alpha range, weight [lbf], wing area [ft^2]).
+    trims : list of dict
+        The trim grid's points, each with ``trimmed``, ``altitude`` [ft] and ``kcas`` [kt]; the first trimmed
+        point is the file's initial condition.
+    properties : dict
+        Constant property writes of the configuration.
+    nz_max, nz_min : float, optional
+        The structural load factor limits [g]; default 2.5 and -1.0 g (REVIEW).
+    vne : float, optional
+        The never-exceed speed [kt, calibrated]; default the model file's, else 1.1 x the fastest trimmed speed
+        (REVIEW).
+    xml : pathlib.Path, optional
+        The JSBSim model file, searched for a never-exceed speed.
+
+    Returns
+    -------
+    tuple
+        ``(text, review)``: the file's text and one line per value that is not measured.
+    """
     import jsbsim
 
     st = stall_point(aero)

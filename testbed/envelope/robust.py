@@ -29,6 +29,26 @@ DEFAULT_CRITERIA = {"alpha_max": 0.5, "alpha_min": 0.5, "nz_max": 0.3, "nz_min":
 
 @dataclass
 class RobustnessSummary:
+    """How often the limits held over a campaign's runs (see the module docstring).
+
+    Attributes
+    ----------
+    n : int
+        The runs that completed (``error`` runs excluded).
+    held : int
+        The completed runs whose limit criteria all held within their tolerances.
+    rate : float
+        ``held / n`` [fraction of runs].
+    ci_low, ci_high : float
+        The Wilson score interval of ``rate`` [fraction of runs].
+    inconclusive_held : int
+        The runs among ``held`` whose status is ``inconclusive``.
+    errors : list of str
+        The indices of the runs that ended in error.
+    worst : list of dict
+        The runs with the smallest normalized margin, smallest first: ``index``, ``status``, ``criterion``,
+        ``value`` [the criterion's unit], ``normalized`` (margin / tolerance) and ``draw`` (swept name -> value).
+    """
     n: int
     held: int
     rate: float
@@ -39,6 +59,13 @@ class RobustnessSummary:
     worst: list = field(default_factory=list)
 
     def lines(self) -> list[str]:
+        """The summary as text, one line per item.
+
+        Returns
+        -------
+        list of str
+            The rate with its interval (in %), the inconclusive and error counts, and the worst runs.
+        """
         out = [f"limits held within their tolerances in {self.held} of {self.n} runs: {100 * self.rate:.2f} % "
                f"(95 % Wilson interval {100 * self.ci_low:.2f} - {100 * self.ci_high:.2f} %)"]
         if self.inconclusive_held:
@@ -57,7 +84,30 @@ class RobustnessSummary:
 
 def summarize(results: str | Path, criteria: dict[str, float] | None = None, worst: int = 10,
               confidence: float = 0.95) -> RobustnessSummary:
-    """Read ``results/summary.csv`` and compute the summary (see the module docstring)."""
+    """Read ``results/summary.csv`` and compute the summary (see the module docstring).
+
+    Parameters
+    ----------
+    results : str or pathlib.Path
+        A campaign's results folder.
+    criteria : dict of str to float, optional
+        The limit criteria and their tolerances [each criterion's unit], the normalizers of the margins (a
+        tolerance of 0 leaves the margin as it is); default :data:`DEFAULT_CRITERIA`.
+    worst : int, optional
+        How many of the worst runs are listed.
+    confidence : float, optional
+        The confidence level of the interval, in (0, 1).
+
+    Returns
+    -------
+    RobustnessSummary
+        The summary.
+
+    Raises
+    ------
+    ConfigurationError
+        When ``summary.csv`` is missing or empty, lacks a criterion, or every run ended in error.
+    """
     from scipy.stats import binomtest
 
     crit = dict(criteria or DEFAULT_CRITERIA)
@@ -109,6 +159,18 @@ def summarize(results: str | Path, criteria: dict[str, float] | None = None, wor
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m testbed.envelope.robust RESULTS [--criteria ...] [--worst N]``: print the summary.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command-line arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status: 0, or 2 on bad input.
+    """
     p = argparse.ArgumentParser(prog="python -m testbed.envelope.robust", description=__doc__.splitlines()[0])
     p.add_argument("results", help="a campaign's results folder (with summary.csv)")
     p.add_argument("--criteria", default=None,

@@ -72,7 +72,28 @@ def _refuse_site_packages(out: Path) -> None:
 
 
 def trim_grid(aircraft: str, aircraft_path, properties: dict, grid: dict, progress=print) -> list[dict]:
-    """Longitudinal trims over ``grid``; one dict per point (``trimmed`` false where the trim failed)."""
+    """Longitudinal trims over ``grid``, one fresh JSBSim instance per point.
+
+    Parameters
+    ----------
+    aircraft : str
+        A JSBSim model or a folder of ``aircraft_path``'s ``aircraft/``.
+    aircraft_path : str or pathlib.Path or None
+        The folder holding ``aircraft/``; None for the testbed data root.
+    properties : dict
+        Constant property writes of the configuration.
+    grid : dict
+        ``{"kcas": [...], "altitude": [...]}``: calibrated airspeeds [kt] and altitudes [ft].
+    progress : callable or None, optional
+        ``progress(text)`` for a status line per point; None for none.
+
+    Returns
+    -------
+    list of dict
+        One dict per point: ``kcas`` [kt], ``altitude`` [ft], ``mach``, ``trimmed``, and for a trimmed point
+        ``alpha_deg`` [deg], ``throttle`` and ``pitch_trim`` [normalized], ``elevator_rad`` [rad], ``weight`` [lbf]
+        and ``qbar_psf`` [psf].
+    """
     import jsbsim
 
     from testbed.envelope.aero import open_fdm, quiet
@@ -106,8 +127,26 @@ def trim_grid(aircraft: str, aircraft_path, properties: dict, grid: dict, progre
 
 
 def mach_nodes(trims: list[dict], step: float, breakpoints=()) -> tuple[float, ...]:
-    """Mach nodes covering the trimmed points with margin: the ends, the model's own table breakpoints
-    inside (the interpolation is then exact at the tables' kinks), and fill-in nodes at most ``step`` apart."""
+    """Mach nodes covering the trimmed points with margin.
+
+    The ends (0.05 below the slowest trimmed point, at least 0.05, and 0.08 above the fastest), the model's own
+    table breakpoints inside (the interpolation is then exact at the tables' kinks), and fill-in nodes at most
+    ``step`` apart.
+
+    Parameters
+    ----------
+    trims : list of dict
+        The trim grid's points (:func:`trim_grid`); all points count when none trimmed.
+    step : float
+        The largest spacing of the nodes [Mach].
+    breakpoints : sequence of float, optional
+        The Mach breakpoints of the model's tables.
+
+    Returns
+    -------
+    tuple of float
+        The nodes, ascending, rounded to 4 decimals.
+    """
     ms = [t["mach"] for t in trims if t.get("trimmed")] or [t["mach"] for t in trims]
     lo, hi = max(0.05, min(ms) - 0.05), max(ms) + 0.08
     nodes = sorted({lo, hi} | {float(b) for b in breakpoints if lo + 0.01 < b < hi - 0.01})
@@ -119,6 +158,18 @@ def mach_nodes(trims: list[dict], step: float, breakpoints=()) -> tuple[float, .
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``testbed design-models AIRCRAFT [options]``: parse the command line and run (see the module docstring).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command-line arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status: 0, or 2 on bad input.
+    """
     p = argparse.ArgumentParser(prog="testbed design-models", description=__doc__.splitlines()[0])
     p.add_argument("aircraft", help="a JSBSim model of the jsbsim package or a folder of --aircraft-path/aircraft/")
     p.add_argument("--out", default=".", help="folder receiving aircraft/<name>/ (and campaigns/); default: here")
@@ -199,6 +250,23 @@ def _props(items: list[str]) -> dict[str, float]:
 
 
 def run(args) -> int:
+    """Trim, measure, write the design (and limits, validation, campaign) for the parsed arguments of :func:`main`.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit status (0).
+
+    Raises
+    ------
+    ConfigurationError
+        On bad input (an output folder inside an installed package, a grid that does not trim, ...).
+    """
     from testbed.blocks.aircraft_data import PROJECT_ROOT, load_aircraft_data
     from testbed.envelope import limits as lim
     from testbed.envelope.aero import identify_aero

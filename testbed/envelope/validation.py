@@ -56,7 +56,21 @@ def _props(design) -> list[str]:
 
 
 def derivatives(r, prefix: str) -> dict[str, np.ndarray]:
-    """JSBSim's state derivatives from a recorded result (columns ``prefix + property``)."""
+    """JSBSim's state derivatives from a recorded result (see the module docstring for the formulas).
+
+    Parameters
+    ----------
+    r : SimulationResult
+        A recorded run with the JSBSim properties of the velocities and accelerations.
+    prefix : str
+        The prefix of the columns (``"plane."``).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Each of shape (n,): ``alpha`` [rad/s], ``q`` [rad/s^2], ``V`` [ft/s^2], ``theta`` [rad/s], ``h`` [ft/s],
+        ``phi`` [rad/s], ``p`` [rad/s^2].
+    """
     def c(p):
         return np.asarray(r[prefix + p], float)
     u, v, w = c("velocities/u-fps"), c("velocities/v-fps"), c("velocities/w-fps")
@@ -98,16 +112,37 @@ def run_validation(design, *, aircraft_path, points: list[dict], limits: dict, o
     ----------
     design : EnvelopeDesign
         The design (written to its file already: the protection reads it from there).
+    aircraft_path : str or pathlib.Path
+        The folder holding ``aircraft/<aircraft>/``.
     points : list of dict
-        Trim points with ``kcas``, ``altitude``.
+        Trim points with ``kcas`` [kt], ``altitude`` [ft].
     limits : dict
-        Limit values the protection holds during the runs (alpha, nz; an altitude floor is added).
+        Limit values the protection holds during the runs (``alpha_max``/``alpha_min`` [deg],
+        ``nz_max``/``nz_min`` [g]; other keys are ignored and an altitude floor is added).
+    out : pathlib.Path
+        The samples file (gzip-compressed CSV); its folder is created.
+    duration : float
+        Length of each run [s].
+    rate_hz : float
+        Rate of the simulation [Hz].
     rate_out : float
         Rate of the stored samples [Hz].
     window : float
         Moving-average window of the errors [s].
     floor_ft : float
         Altitude floor held below each point (``altitude - 4000`` ft, at least this).
+    progress : callable, optional
+        ``progress(text)`` for a status line per run.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+
+    Raises
+    ------
+    ConfigurationError
+        When no run produced samples.
     """
     from testbed.blocks.jsbsim_block import JSBSimBlock
     from testbed.blocks.sources import Step
@@ -198,7 +233,23 @@ def run_validation(design, *, aircraft_path, points: list[dict], limits: dict, o
 
 
 def read_samples(path: Path) -> dict[str, np.ndarray]:
-    """The columns of a validation samples file (``.csv`` or ``.csv.gz``)."""
+    """The columns of a validation samples file (``.csv`` or ``.csv.gz``).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The samples file (:func:`run_validation`).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Column -> values, each of shape (n,) (the units those of the module docstring).
+
+    Raises
+    ------
+    ConfigurationError
+        When the file has no samples.
+    """
     opener = gzip.open if str(path).endswith(".gz") else open
     with opener(path, "rt", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -208,7 +259,21 @@ def read_samples(path: Path) -> dict[str, np.ndarray]:
 
 
 def error_table(samples_path: Path, states=("alpha", "q", "V")) -> list[dict]:
-    """Per grid point: RMS and 99th percentile of the (averaged) model error of each state derivative."""
+    """Per grid point: RMS and 99th percentile of the (averaged) model error of each state derivative.
+
+    Parameters
+    ----------
+    samples_path : pathlib.Path
+        The samples file (:func:`run_validation`).
+    states : sequence of str, optional
+        The states whose errors are summarized (columns ``e.<state>``).
+
+    Returns
+    -------
+    list of dict
+        Per grid point ``kcas`` [kt], ``altitude`` [ft], ``samples``, and ``<state>_rms``, ``<state>_p99`` in the
+        unit of the state's derivative (alpha' [rad/s], q' [rad/s^2], V' [ft/s^2]).
+    """
     cols = read_samples(samples_path)
     out = []
     for key in sorted({(a, b) for a, b in zip(cols["kcas0"], cols["alt0"])}):
