@@ -146,6 +146,21 @@ def fmu_variables(model: PlantModel, fmi_version: int, kind: str) -> list[FMUVar
 
     Value references follow ``fmus/common/plant_api.h``: time 0, states from
     1, derivatives, inputs, parameters, ``rk4_max_step``, outputs.
+
+    Parameters
+    ----------
+    model : PlantModel
+        The plant model.
+    fmi_version : {2, 3}
+        The FMI version (3 lists ``time`` as a variable).
+    kind : {"cs", "me"}
+        Co-Simulation (adds the ``rk4_max_step`` parameter [s]) or Model Exchange (adds the derivatives, in the
+        state's unit per second).
+
+    Returns
+    -------
+    list of FMUVariable
+        The variables.
     """
     nx, nu, npar = model.nx, model.nu, model.npar
     vr_x, vr_dx = 1, 1 + nx
@@ -600,7 +615,18 @@ def build_fmus(out_dir: str | Path | None = None, models: Iterable[str] | None =
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``testbed build-fmus``: build the plant FMUs; returns the exit code."""
+    """``testbed build-fmus``: build the plant and conformance FMUs.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The command-line arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit code: 0, or 1 when a build failed.
+    """
     parser = argparse.ArgumentParser(prog="testbed build-fmus", description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
     parser.add_argument("--fmi", type=int, choices=(2, 3), action="append",

@@ -85,14 +85,24 @@ class HVar:
         FMI attributes.
     start : float, int, bool, bytes or list, optional
         Start value (a list for an array).
+    unit : str
+        The unit (empty for none).
+    description : str
+        The FMI description.
     shape : tuple of int
         Array dimensions (FMI 3.0 only); ``()`` for a scalar.
     deps : tuple of str, optional
         Outputs: the inputs (and, in Model Exchange, states) the value depends on.
     declared_type : str, optional
         The enumeration type of an ``Enumeration``.
+    initial : str, optional
+        The FMI ``initial`` attribute (None: the standard's default).
     fmi3_only : bool
         Left out of the FMI 2.0 FMU (types FMI 2.0 does not have, arrays).
+    role : {"plain", "state", "derivative", "indicator", "time"}
+        What the variable is to the generated C code.
+    index : int
+        The state, derivative or event-indicator number (-1 for the other roles).
     """
 
     name: str
@@ -112,6 +122,7 @@ class HVar:
 
     @property
     def count(self) -> int:
+        """The number of scalar elements (1 for a scalar, the product of ``shape`` for an array)."""
         n = 1
         for d in self.shape:
             n *= d
@@ -124,6 +135,10 @@ class HybridModel:
 
     Attributes
     ----------
+    name : str
+        The model's name: its C file ``models/<name>.c`` and the FMU's model identifier.
+    description : str
+        The FMU's description.
     states : list of HVar
         Continuous states (Float64), in the order of the state vector.
     variables : list of HVar
@@ -136,6 +151,10 @@ class HybridModel:
         Internal RK4 step of the Co-Simulation FMU [s].
     enums : dict
         Enumeration types: name -> list of ``(item, value, description)``.
+    stop_time : float
+        The default experiment's stop time [s].
+    step : float
+        The default experiment's step size [s].
     """
 
     name: str
@@ -236,7 +255,25 @@ class HybridBuildError(FMUBuildError):
 
 # ---------------------------------------------------------------------------
 def variables(model: HybridModel, fmi_version: int, kind: str) -> list[HVar]:
-    """The FMU's variables in model-description order (value references assigned)."""
+    """The FMU's variables in model-description order.
+
+    Value references are not in the list: they come from the FMI 3.0 Model Exchange order, the same in every FMU
+    of the model.
+
+    Parameters
+    ----------
+    model : HybridModel
+        The conformance model.
+    fmi_version : {2, 3}
+        The FMI version (3 adds ``time``; 2 leaves out the ``fmi3_only`` variables).
+    kind : {"cs", "me"}
+        Co-Simulation or Model Exchange (``me`` adds the derivatives and event indicators).
+
+    Returns
+    -------
+    list of HVar
+        The variables, with ``role`` and ``index`` set for states, derivatives and indicators.
+    """
     out: list[HVar] = []
     if fmi_version == 3:
         out.append(HVar("time", "Float64", "independent", "continuous", unit="s", description="simulation time",
@@ -455,9 +492,36 @@ def _c_files(model: HybridModel, fmi_version: int) -> list[str]:
 
 def build_hybrid_fmu(model: HybridModel, fmi_version: int, kind: str, out_path: Path, work: Path, cc: str,
                      sources: str | Path | None = None) -> Path:
-    """Generate, compile and zip one conformance FMU into ``out_path``; ``work`` is an empty scratch folder.
+    """Generate, compile and zip one conformance FMU into ``out_path``.
 
     Runs in a worker thread of :func:`testbed.fmubuild.build_fmus` (no casadi here).
+
+    Parameters
+    ----------
+    model : HybridModel
+        The conformance model.
+    fmi_version : {2, 3}
+        The FMI version.
+    kind : {"cs", "me"}
+        Co-Simulation or Model Exchange.
+    out_path : pathlib.Path
+        The FMU file written (through a ``.fmu.part`` file, replaced at the end).
+    work : pathlib.Path
+        An empty scratch folder (the FMU's tree is laid out in it).
+    cc : str
+        The C compiler.
+    sources : str or pathlib.Path, optional
+        The ``fmus/`` folder; default ``TESTBED_FMU_SOURCES`` or the project's.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_path``.
+
+    Raises
+    ------
+    HybridBuildError
+        When a C source is missing or the compilation fails.
     """
     label = f"conformance model {model.name!r} (FMI {fmi_version}, {kind.upper()})"
     root = _sources_dir(sources)
