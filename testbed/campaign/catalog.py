@@ -10,6 +10,14 @@ ROOT = data_root()
 
 
 def catalog() -> dict[str, list[str]]:
+    """What is available, by heading (``testbed list``).
+
+    Returns
+    -------
+    dict of str to list of str
+        Per heading: project aircraft, JSBSim aircraft, built-in FMUs, block kinds, safety filters, criteria and
+        shipped campaigns.
+    """
     import jsbsim
 
     from testbed.campaign.blocks import registered_kinds
@@ -39,6 +47,13 @@ def catalog() -> dict[str, list[str]]:
 
 
 def catalog_text() -> str:
+    """:func:`catalog` as text: each heading, then its items on one indented line (``(none)`` when empty).
+
+    Returns
+    -------
+    str
+        The text.
+    """
     lines = []
     for title, items in catalog().items():
         lines.append(f"{title}:")

@@ -48,7 +48,30 @@ def _file_fields(spec: RunSpec) -> list[tuple[str, str]]:
 
 
 def task_payload(spec: RunSpec, builtin: dict, timeout: float) -> dict:
-    """What a worker needs for one run, with no path of the client in it."""
+    """What a worker needs for one run, with no path of the client in it.
+
+    Every file the run reads (an FMU named by path, a CSV a source plays) travels as bytes, its config entry
+    pointed at a relative name resolved in the worker's folder.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run.
+    builtin : dict
+        The built-in FMUs, key -> path (:func:`~testbed.campaign.fmu_cache.builtin_fmus_for`).
+    timeout : float
+        The run's wall-clock limit [s].
+
+    Returns
+    -------
+    dict
+        ``{"spec": run spec as JSON, "files": {name: bytes}, "builtin": {JSON key: bytes}, "timeout": s}``.
+
+    Raises
+    ------
+    ConfigurationError
+        When a file the run names does not exist.
+    """
     cfg = copy.deepcopy(spec.config)
     files = {}
     for k, (block, fld) in enumerate(_file_fields(spec)):
@@ -66,7 +89,19 @@ def task_payload(spec: RunSpec, builtin: dict, timeout: float) -> dict:
 
 
 def run_remote(payload: dict) -> dict:
-    """On a worker: run one payload of :func:`task_payload` in a child interpreter; the record and its files."""
+    """On a worker: run one payload of :func:`task_payload` in a child interpreter, in a temporary folder.
+
+    Parameters
+    ----------
+    payload : dict
+        The task (:func:`task_payload`).
+
+    Returns
+    -------
+    dict
+        ``{"record": the run's record, "files": {name: bytes}}``, the files those of :data:`RETURNED` the run
+        wrote; a timeout or a crash of the child gives an error record.
+    """
     with tempfile.TemporaryDirectory(prefix="testbed-task-") as tmp:
         root = Path(tmp)
         for name, data in payload["files"].items():
@@ -113,7 +148,24 @@ def _run_isolated(spec_json: dict, out: Path, builtin: dict, timeout: float) -> 
 
 
 def store(result: dict, spec: RunSpec, out_dir: Path) -> dict:
-    """On the client: write a worker's result into the output folder; returns the record (with the client's spec)."""
+    """On the client: write a worker's result into the output folder.
+
+    Only the files of :data:`RETURNED` are written, whatever a worker sends.
+
+    Parameters
+    ----------
+    result : dict
+        What :func:`run_remote` returned.
+    spec : RunSpec
+        The run, as the client has it.
+    out_dir : pathlib.Path
+        The campaign's output folder.
+
+    Returns
+    -------
+    dict
+        The record, with the client's spec (also written as ``runs/<run_id>/run.json``).
+    """
     from testbed.campaign.execute import write_json_atomic
 
     run_dir = Path(out_dir) / "runs" / spec.run_id
@@ -128,7 +180,30 @@ def store(result: dict, spec: RunSpec, out_dir: Path) -> dict:
 
 
 def run_on_dask(address, specs, out_dir: Path, builtin: dict, timeout: float, finished) -> None:
-    """Submit every spec to the scheduler at ``address``; call ``finished(record, wall)`` as each completes."""
+    """Submit every spec to a Dask scheduler; call ``finished(record, wall)`` as each completes.
+
+    Each distinct file is scattered once to the cluster, not once per run.
+
+    Parameters
+    ----------
+    address : str or distributed.Client
+        The scheduler's address, or a client (left open).
+    specs : iterable of RunSpec
+        The runs.
+    out_dir : pathlib.Path
+        The campaign's output folder.
+    builtin : dict
+        The built-in FMUs, key -> path.
+    timeout : float
+        Each run's wall-clock limit [s].
+    finished : callable
+        ``finished(record, wall)``, with the wall-clock time from submission to completion [s].
+
+    Raises
+    ------
+    ConfigurationError
+        When ``dask.distributed`` is not installed.
+    """
     try:
         from distributed import Client, as_completed
     except ImportError:

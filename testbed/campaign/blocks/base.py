@@ -184,7 +184,7 @@ def _plain(tp):
 
 def config_from_init(kind: str, cls, *, exclude: tuple[str, ...] = (), summary: str | None = None,
                      factory=None, extra_fields: dict | None = None):
-    """Generate and register a block-kind model from a Block class's constructor.
+    """Generate and register a block-kind model from the constructor of the Block class ``cls``.
 
     Field names, types and defaults come from ``cls.__init__``'s signature and
     descriptions from its numpydoc docstring, so the campaign reference
@@ -196,8 +196,6 @@ def config_from_init(kind: str, cls, *, exclude: tuple[str, ...] = (), summary: 
     ----------
     kind : str
         The kind's name in a campaign file.
-    cls : type
-        The Block class.
     exclude : tuple of str
         Constructor parameters that are not fields.
     summary : str, optional

@@ -49,7 +49,19 @@ class JSBSimScriptConfig(BlockConfigBase):
 
 
 def script_campaign(path: Path) -> dict:
-    """The campaign dict of one JSBSim script, run as written (``testbed run SCRIPT.xml``)."""
+    """The campaign dict of one JSBSim script, run as written (``testbed run SCRIPT.xml``).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The JSBSim script.
+
+    Returns
+    -------
+    dict
+        A campaign-file dict: one ``jsbsim_script`` block, the simulation from the script's start to its end time
+        in steps of its ``dt`` [s], a few recorded outputs.
+    """
     from testbed.blocks.jsbsim_script import read_script, script_frames
 
     root = read_script(path)

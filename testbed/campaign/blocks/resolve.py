@@ -104,6 +104,23 @@ def _step_size(path: Path, run: str | int | None) -> float:
 def block_from_file(path: str | Path, block: str | None = None, run: str | int | None = None) -> ResolvedBlock:
     """Build the block ``block`` (default: the file's only safety filter) of a campaign or block file.
 
+    The blocks before it in the file are built first (those that cannot be built outside a run are skipped).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A campaign file, or a filter file holding ``[blocks.NAME]`` tables only.
+    block : str, optional
+        The block's name; default the file's only safety-filter block.
+    run : str or int, optional
+        A campaign's run, by index or run id, whose swept values the blocks take; default the campaign's
+        blocks without its sweep.
+
+    Returns
+    -------
+    ResolvedBlock
+        The built block, its config, the campaign's step size [s] and the blocks built on the way.
+
     Raises
     ------
     ConfigurationError

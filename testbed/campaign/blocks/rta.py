@@ -44,7 +44,24 @@ _GRIDS: dict[str, Any] = {}
 
 
 def terrain_grid(spec: dict):
-    """The grid of a terrain spec, built once per process (the filter and the terrain block share it)."""
+    """The grid of a terrain spec, built once per process (the filter and the terrain block share it).
+
+    Parameters
+    ----------
+    spec : dict
+        The terrain table: ``kind``, the generator's parameters, optional ``north``, ``east`` ranges [m] and
+        ``step`` [m] (:func:`testbed.rta.terrain.make_terrain`).
+
+    Returns
+    -------
+    testbed.rta.terrain.ElevationGrid
+        The grid (the same object for an equal spec).
+
+    Raises
+    ------
+    ConfigurationError
+        When ``kind`` is missing.
+    """
     import json
 
     key = json.dumps(spec, sort_keys=True)
