@@ -64,10 +64,24 @@ __attribute__((visibility("default"))) int tbs_solve(const double* c, const doub
 class SOCPSolution:
     """Result of :func:`solve_program`.
 
-    ``status``: 0 solved, 3 almost solved (the best iterate met 1e3 ``tol``, rounding stopped the progress), 1
-    iteration limit, 2 numerical failure, 4 primal infeasible (``z`` a certificate: ``z`` in K, ``G'z = 0``,
-    ``h'z = -1``), 5 unbounded (``x`` a certificate: ``-G x`` in K, ``c'x = -1``).  ``pres``, ``dres``: the
-    residuals relative to ``max(1, |h|)`` and ``max(1, |c|)``; ``iterations``: of the returned iterate.
+    Attributes
+    ----------
+    status : int
+        0 solved, 3 almost solved (the best iterate met 1e3 ``tol``, rounding stopped the progress), 1 iteration
+        limit, 2 numerical failure, 4 primal infeasible (``z`` a certificate: ``z`` in K, ``G'z = 0``,
+        ``h'z = -1``), 5 unbounded (``x`` a certificate: ``-G x`` in K, ``c'x = -1``).
+    x : numpy.ndarray, shape (nx,)
+        The primal variables.
+    s : numpy.ndarray, shape (ns,)
+        The primal slacks (``G x + s = h``, ``s`` in K).
+    z : numpy.ndarray, shape (ns,)
+        The dual variables.
+    iterations : int
+        The interior-point iterations of the returned iterate.
+    pcost, dcost : float
+        The primal and dual objective values.
+    pres, dres : float
+        The primal and dual residuals relative to ``max(1, |h|)`` and ``max(1, |c|)``.
     """
 
     status: int
@@ -82,9 +96,38 @@ class SOCPSolution:
 
 
 def solve_program(c, G, h, q: int, nl: int, *, tol: float = 1e-8, max_iter: int = 50) -> SOCPSolution:
-    """``min c'x`` subject to ``G x + s = h, s in R+^nl x Q^q x Q^q``, solved by ``tb_socp.c`` (a homogeneous self-dual
-    interior-point method: no feasible start is needed, infeasibility is certified); ``tol``: the relative
-    feasibility and gap tolerance."""
+    """``min c'x`` subject to ``G x + s = h, s in R+^nl x Q^q x Q^q``, solved by ``tb_socp.c``.
+
+    A homogeneous self-dual interior-point method: no feasible start is needed, infeasibility is certified.  The C
+    code is compiled on first use per size ``(nx, nl, q)`` into the build cache.
+
+    Parameters
+    ----------
+    c : array_like, shape (nx,)
+        The cost.
+    G : array_like, shape (nl + 2 q, nx)
+        The constraint matrix: ``nl`` linear rows, then two second-order cones of dimension ``q`` each.
+    h : array_like, shape (nl + 2 q,)
+        The constraint vector.
+    q : int
+        The dimension of each of the two cones (head first).
+    nl : int
+        The number of linear inequality rows.
+    tol : float, optional
+        The relative feasibility and gap tolerance.
+    max_iter : int, optional
+        The iteration limit.
+
+    Returns
+    -------
+    SOCPSolution
+        The solution and its status.
+
+    Raises
+    ------
+    ValueError
+        When ``G`` or ``h`` do not have the shapes above.
+    """
     c = np.ascontiguousarray(c, float)
     G = np.ascontiguousarray(G, float)
     h = np.ascontiguousarray(h, float)
@@ -104,8 +147,35 @@ def solve_program(c, G, h, q: int, nl: int, *, tol: float = 1e-8, max_iter: int 
 
 def filter_program(a, c: float, beta: float, rho_star, *, rho_w: float = 1e-3, slack_weight: float = 1e4,
                    lo=None, hi=None):
-    """``(cost, G, h, q, nl)`` of the robust filter's SOCP (the layout of the C engine and of the clarabel
-    path): variables ``[rho (p), v, eta, sigma]``; ``lo, hi`` bounds of ``rho`` (optional)."""
+    """``(cost, G, h, q, nl)`` of the robust filter's SOCP (the layout of the C engine and of the clarabel path).
+
+    The program of the module docstring, with the variables ``[rho (p), v, eta, sigma]``: the linear rows are
+    ``a' rho - c eta + sigma >= -beta``, ``sigma >= 0`` and (with ``lo``, ``hi``) the bounds of ``rho``; the cones
+    ``|rho - rho*| <= v`` and ``|rho| <= eta``.
+
+    Parameters
+    ----------
+    a : array_like, shape (p,)
+        The constraint's gradient in ``rho``.
+    c : float
+        The weight of the robustness term ``eta`` (the norm bound of ``rho``) in the constraint.
+    beta : float
+        The constraint's offset.
+    rho_star : array_like, shape (p,)
+        The nominal reference (the filter's input), in the unit of ``rho``.
+    rho_w : float, optional
+        The cost weight of ``eta``.
+    slack_weight : float, optional
+        The cost weight of the slack ``sigma``, which softens the linear constraint.
+    lo, hi : array_like, shape (p,), optional
+        Bounds of ``rho``, both or neither.
+
+    Returns
+    -------
+    tuple
+        ``(cost (p + 3,), G (nl + 2 q, p + 3), h (nl + 2 q,), q, nl)`` with ``q = p + 1`` and ``nl = 2`` (``2 + 2 p``
+        with bounds), for :func:`solve_program`.
+    """
     a = np.asarray(a, float).ravel()
     rs = np.asarray(rho_star, float).ravel()
     p = a.size
@@ -138,6 +208,29 @@ def filter_program(a, c: float, beta: float, rho_star, *, rho_w: float = 1e-3, s
 
 
 def solve(a, c: float, beta: float, rho_star, *, tol: float = 1e-8, max_iter: int = 50, **kw) -> SOCPSolution:
-    """Solve the robust filter's SOCP (:func:`filter_program`) with the C interior-point method."""
+    """Solve the robust filter's SOCP (:func:`filter_program`) with the C interior-point method.
+
+    Parameters
+    ----------
+    a : array_like, shape (p,)
+        The constraint's gradient in ``rho``.
+    c : float
+        The weight of ``eta`` in the constraint.
+    beta : float
+        The constraint's offset.
+    rho_star : array_like, shape (p,)
+        The nominal reference.
+    tol : float, optional
+        The relative feasibility and gap tolerance.
+    max_iter : int, optional
+        The iteration limit.
+    **kw
+        ``rho_w``, ``slack_weight``, ``lo``, ``hi`` of :func:`filter_program`.
+
+    Returns
+    -------
+    SOCPSolution
+        The solution; ``x[:p]`` is the filtered reference.
+    """
     cost, G, h, q, nl = filter_program(a, c, beta, rho_star, **kw)
     return solve_program(cost, G, h, q, nl, tol=tol, max_iter=max_iter)
