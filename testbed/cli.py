@@ -36,6 +36,23 @@ def _bench_names() -> list[str]:
 
 
 def cmd_bench(args) -> int:
+    """Run ``testbed bench NAME``: run ``tests/benchmarks/bench_NAME.py`` and print its result as one JSON object.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (``name``).
+
+    Returns
+    -------
+    int
+        The exit status: 0, or 2 for an unknown benchmark.
+
+    Raises
+    ------
+    ConfigurationError
+        When there is no ``tests/benchmarks/`` (not run from a checkout of the repository).
+    """
     d = _bench_dir()
     names = _bench_names()
     if args.name not in names:
@@ -51,6 +68,18 @@ def cmd_bench(args) -> int:
 
 
 def cmd_build_fmus(args) -> int:
+    """Run ``testbed build-fmus`` with its own options (:func:`testbed.fmubuild.main`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (``rest``: the options of ``build-fmus``).
+
+    Returns
+    -------
+    int
+        The exit status of :func:`testbed.fmubuild.main`.
+    """
     from testbed import fmubuild
 
     return fmubuild.main(args.rest)
@@ -64,6 +93,19 @@ def _campaign():
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The ``testbed`` command: parse the sub-command and run it.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The command-line arguments; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status (see the module docstring): 0 success, 1 a failed run or check (or another testbed
+        error), 2 bad input, 3 runs that ended in error.
+    """
     parser = argparse.ArgumentParser(prog="testbed", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"testbed {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)

@@ -6,6 +6,18 @@ from pathlib import Path
 
 
 def cmd_export_filter(args) -> int:
+    """Run ``testbed export-filter``: export the block and print what the FMU holds.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (``file``, ``output``, ``fmi``, ``block``, ``run``, ``controller``).
+
+    Returns
+    -------
+    int
+        The exit status (0).
+    """
     from testbed.export.source import export_filter
 
     ex = export_filter(args.file, args.output, fmi_version=args.fmi, block=args.block, run=args.run,
@@ -24,7 +36,13 @@ def cmd_export_filter(args) -> int:
 
 
 def add_commands(sub) -> None:
-    """Register ``export-filter`` on the ``testbed`` sub-command parser."""
+    """Register ``export-filter`` on the ``testbed`` sub-command parser.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The sub-command parsers of ``testbed``.
+    """
     p = sub.add_parser("export-filter", help="export a safety filter (or MRAC) block of a campaign or block file "
                                              "as an FMU (C only: FMI 2.0 or 3.0 Co-Simulation with sources)")
     p.add_argument("file", help="campaign file, or a block file with [blocks.NAME] tables only")

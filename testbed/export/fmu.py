@@ -87,6 +87,9 @@ class ExportedFilter:
         Variable names by causality.
     engine : str
         What runs in the binary (as written in the model description).
+    info : dict
+        More about the build: the FMU's instantiation ``token`` and ``n_theta``, the number of tunable
+        parameters.
     """
 
     path: Path
@@ -107,7 +110,18 @@ class ExportedFilter:
 
 
 def model_identifier(name: str) -> str:
-    """A C identifier from a file or filter name (``"acc-cbf"`` -> ``"acc_cbf"``)."""
+    """A C identifier from a file or filter name (``"acc-cbf"`` -> ``"acc_cbf"``).
+
+    Parameters
+    ----------
+    name : str
+        The name.
+
+    Returns
+    -------
+    str
+        Non-word characters replaced by ``_``; prefixed with ``f_`` when empty or starting with a digit.
+    """
     ident = re.sub(r"\W", "_", name)
     if not ident or ident[0].isdigit():
         ident = "f_" + ident
@@ -115,7 +129,25 @@ def model_identifier(name: str) -> str:
 
 
 def form_of(obj, step_size: float) -> CForm:
-    """The :class:`CForm` of ``obj`` (a form, or anything with ``c_form``); refuses the rest with the reason."""
+    """The :class:`CForm` of ``obj`` (a form, or anything with ``c_form``); refuses the rest with the reason.
+
+    Parameters
+    ----------
+    obj : object with ``c_form(step_size=...)``, or CForm
+        The block, filter or form.
+    step_size : float
+        The communication step the block is designed for [s].
+
+    Returns
+    -------
+    CForm
+        The C form.
+
+    Raises
+    ------
+    ExportError
+        When ``obj`` has no C form.
+    """
     if isinstance(obj, CForm):
         return obj
     if not has_c_form(obj):
@@ -356,6 +388,25 @@ def cached_fmu(obj, *, fmi_version: int = 2, step_size: float = 0.01) -> Path:
     The key hashes the C form (source, variables, layout), the FMI version, the step, the testbed version
     and the exporter's own sources, so an edited block (or exporter) is exported again and an unchanged one
     is not.  Used by the filter kinds' ``fmu = true`` (run a campaign's filter as its FMU).
+
+    Parameters
+    ----------
+    obj : object with ``c_form(step_size=...)``, or CForm
+        The block, filter or form to export.
+    fmi_version : {2, 3}, optional
+        The FMI version.
+    step_size : float, optional
+        The communication step the block is designed for [s] (see :func:`export_fmu`).
+
+    Returns
+    -------
+    pathlib.Path
+        The cached ``.fmu`` file.
+
+    Raises
+    ------
+    ExportError
+        When ``obj`` has no C form, or the export fails.
     """
     from testbed.native.compiler import cache_root
 

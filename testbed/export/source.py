@@ -17,6 +17,20 @@ from testbed.native.cform import ExportError, has_c_form
 def load_filter(path: str | Path, block: str | None = None, run: str | int | None = None) -> tuple[str, object]:
     """The name and the exportable object (a block or filter with ``c_form``) of ``block`` in ``path``.
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A campaign file, or a block file with ``[blocks.NAME]`` tables only.
+    block : str, optional
+        The block; default the file's only safety-filter block.
+    run : str or int, optional
+        A run of the campaign's sweep (index or run id); default the file as written.
+
+    Returns
+    -------
+    tuple
+        ``(name, object)``: the block's name and the object whose ``c_form`` is exported.
+
     Raises
     ------
     ExportError
@@ -73,9 +87,35 @@ def export_filter(path: str | Path, out: str | Path, *, fmi_version: int = 2, bl
     ``controller`` names a block before it that the filter feeds (the MRAC of a reference filter): both are
     exported as one FMU (inputs: the command and the plant state; outputs: the control and the filter's signals).
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A campaign file, or a block file with ``[blocks.NAME]`` tables only.
+    out : str or pathlib.Path
+        The FMU to write; its stem is the model identifier.
+    fmi_version : {2, 3}, optional
+        The FMI version.
+    block : str, optional
+        The block; default the file's only safety-filter block.
+    run : str or int, optional
+        A run of the campaign's sweep (index or run id); default the file as written.
+    step_size : float, optional
+        The communication step the block is designed for [s]; default the file's (0.01 s for a block file
+        without ``[simulation]``).
+    controller : str, optional
+        A block before ``block`` that the filter feeds, exported with it.
+
     Returns
     -------
     ExportedFilter
+        What was written.
+
+    Raises
+    ------
+    ExportError
+        When the block (or the pair) has no C form, is bypassed, or the build fails.
+    ConfigurationError
+        When the file is invalid or the block is not found.
     """
     from testbed.export.fmu import export_fmu
 

@@ -30,7 +30,19 @@ def _alive(pid: int) -> bool:
 
 
 def remove_stale(root: Path) -> list[Path]:
-    """Remove the scratch folders of processes that no longer run; returns them."""
+    """Remove the scratch folders of processes that no longer run.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The folder of the per-process scratch folders (``<cache>/tmp``), each named by its process id; a missing
+        folder removes nothing.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The removed folders.
+    """
     removed = []
     if not root.is_dir():
         return removed

@@ -4,6 +4,18 @@ from __future__ import annotations
 
 
 def cmd_export_ssp(args) -> int:
+    """Run ``testbed export-ssp``: export the campaign run's diagram and print what the SSP holds.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed arguments (``file``, ``output``, ``run``).
+
+    Returns
+    -------
+    int
+        The exit status (0).
+    """
     from testbed.ssp.writer import export_ssp
 
     ex = export_ssp(args.file, args.output, run=args.run)
@@ -17,7 +29,13 @@ def cmd_export_ssp(args) -> int:
 
 
 def add_commands(sub) -> None:
-    """Register ``export-ssp`` on the ``testbed`` sub-command parser."""
+    """Register ``export-ssp`` on the ``testbed`` sub-command parser.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The sub-command parsers of ``testbed``.
+    """
     p = sub.add_parser("export-ssp", help="write the diagram of a campaign run as an SSP 1.0 system (FMUs, filters "
                                           "as their exported FMUs, sources as FMUs or parameters)")
     p.add_argument("file", help="campaign file")

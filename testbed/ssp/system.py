@@ -12,7 +12,15 @@ from testbed.ssp.reader import SystemStructure, conversion, read_ssp
 
 
 class Affine(SisoBlock):
-    """``y = factor * u + offset``: a connection's linear transformation or unit conversion."""
+    """``y = factor * u + offset``: a connection's linear transformation or unit conversion.
+
+    Parameters
+    ----------
+    factor : float
+        The gain [unit of ``y`` per unit of ``u``].
+    offset : float
+        The offset [unit of ``y``].
+    """
 
     def __init__(self, name: str, factor: float, offset: float, unit: str = "", out_unit: str | None = None) -> None:
         super().__init__(name, unit, out_unit=out_unit)

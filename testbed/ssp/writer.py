@@ -86,6 +86,25 @@ def source_fmu(blk, out: Path, *, step_size: float) -> Path:
 
     The model identifier is the stem of ``out``.  The FMU carries its C sources (``sources/``) and a
     build description, as the exported filters do.
+
+    Parameters
+    ----------
+    blk : Constant, Step or Multistep
+        The source block (its output's unit is the FMU output's).
+    out : pathlib.Path
+        The FMU file to write (its folder is created).
+    step_size : float
+        The default experiment's step size [s].
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+
+    Raises
+    ------
+    SSPExportError
+        When the block is not piecewise constant, no C compiler is found, or the compilation fails.
     """
     from testbed.fmi.packaging import (
         add_source_files,
@@ -176,7 +195,23 @@ class _Comp:
 
 @dataclass
 class ExportedSSP:
-    """What :func:`export_ssp` wrote."""
+    """What :func:`export_ssp` wrote.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The ``.ssp`` archive, or the folder of the unpacked system.
+    components : dict of str to str
+        Component name -> what it is (an FMU, an exported filter, a source).
+    connections : list of str
+        The system's connections, as text.
+    constants : dict of str to float
+        ``"<component>.<input>"`` -> the value of a constant source written as a parameter [the input's unit].
+    step_size : float
+        The system's communication step [s].
+    stop_time : float
+        The default experiment's stop time [s].
+    """
 
     path: Path
     components: dict[str, str]   # name -> what it is
