@@ -99,7 +99,7 @@ def run_remote(payload: dict) -> dict:
     Returns
     -------
     dict
-        ``{"record": the run's record, "files": {name: bytes}}``, the files those of :data:`RETURNED` the run
+        ``{"record": the run's record, "files": {name: bytes}}``, the files of :data:`RETURNED` that the run
         wrote; a timeout or a crash of the child gives an error record.
     """
     with tempfile.TemporaryDirectory(prefix="testbed-task-") as tmp:
