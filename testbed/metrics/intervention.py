@@ -100,8 +100,31 @@ def _episode_bounds(t: np.ndarray, on: np.ndarray, merge_gap: float) -> list[tup
 
 
 def episodes(t, active, merge_gap: float = 0.5) -> list[tuple[float, float]]:
-    """Activation episodes ``(t_start, t_handback)``: maximal intervals where ``active`` holds, each sample held
-    until the next; gaps shorter than ``merge_gap`` [s] joined."""
+    """Activation episodes ``(t_start, t_handback)``: the maximal intervals where ``active`` holds.
+
+    Each sample holds until the next one (the last one for the step before it); episodes separated by a gap
+    shorter than ``merge_gap`` are joined into one.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times [s], strictly increasing.
+    active : array_like, shape (n,)
+        Activity flag per sample (true where the value exceeds 0.5).
+    merge_gap : float
+        Gaps between episodes shorter than this are joined [s].
+
+    Returns
+    -------
+    list of tuple of float
+        ``(t_start, t_handback)`` per episode [s]; the hand-back is the time of the first inactive sample (the
+        end of the run for an episode still open).
+
+    Raises
+    ------
+    ConfigurationError
+        When the times are not strictly increasing or ``active`` has another length.
+    """
     t = _times(t)
     a = np.asarray(active, float).reshape(-1)
     if a.size != t.size:
@@ -110,8 +133,27 @@ def episodes(t, active, merge_gap: float = 0.5) -> list[tuple[float, float]]:
 
 
 def deviation_derivative(t, d, order: int = 1) -> np.ndarray:
-    """The ``order``-th time derivative of a deviation ``d`` (shape (n,) or (n, m)) by backward differences;
-    ``n - order`` rows (empty when the run is shorter)."""
+    """The ``order``-th time derivative of a deviation ``d`` by backward differences.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Sample times [s], strictly increasing.
+    d : array_like, shape (n,) or (n, m)
+        Deviation of the command from the nominal one (command unit), one row per sample.
+    order : int
+        Order of the derivative, >= 1.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n - order,) or (n - order, m)
+        The derivative (command unit / s^order); empty when the run has fewer than ``order + 1`` samples.
+
+    Raises
+    ------
+    ConfigurationError
+        When the times are not strictly increasing or ``order < 1``.
+    """
     t = _times(t)
     if order < 1:
         raise ConfigurationError(f"intervention statistics: derivative order must be >= 1, got {order}")
@@ -127,9 +169,20 @@ def deviation_derivative(t, d, order: int = 1) -> np.ndarray:
 
 
 def closest_approach(h, h0: float | None = None) -> float:
-    """``1 - min h / h0`` of a margin signal ``h`` (``>= 0`` inside the limit); ``h0`` defaults to ``h[0]``.
+    """The closest approach ``1 - min h / h0`` of a margin signal to its limit.
 
-    nan when the start is not inside (``h0 <= 0``): no margin was available to use up.
+    Parameters
+    ----------
+    h : array_like, shape (n,)
+        Margin (barrier) values, ``>= 0`` inside the limit, in any unit; NaN samples are ignored.
+    h0 : float, optional
+        The margin available at the start, in the unit of ``h``; defaults to ``h[0]``.
+
+    Returns
+    -------
+    float
+        0 when the margin never shrank, 1 when it reached the limit, above 1 beyond it; NaN when ``h`` is empty
+        or the start is not inside (``h0 <= 0``: no margin was available to use up).
     """
     h = np.asarray(h, float)
     if h.size == 0:
@@ -237,12 +290,34 @@ def intervention_stats(t, u_nom, u, *, h: Mapping[str, Sequence[float]] | None =
 
 # -- a filter block's status and its command components (run-time assurance) -------------------------------------
 def component_names(u_columns: Sequence[str]) -> list[str]:
-    """Names of the command components: the port of each ``block.port`` column."""
+    """Names of the command components: the port of each ``block.port`` column.
+
+    Parameters
+    ----------
+    u_columns : sequence of str
+        Recorded command columns, ``block.port`` (a name without a dot is kept whole).
+
+    Returns
+    -------
+    list of str
+        One name per column.
+    """
     return [c.split(".", 1)[1] if "." in c else c for c in u_columns]
 
 
 def intervention_columns(u_columns: Sequence[str]) -> list[str]:
-    """The statistic names of a filter with these command columns (summary.csv: ``<filter>.<name>``)."""
+    """The statistic names of a filter with these command columns (summary.csv: ``<filter>.<name>``).
+
+    Parameters
+    ----------
+    u_columns : sequence of str
+        Recorded command columns of the filter, ``block.port``.
+
+    Returns
+    -------
+    list of str
+        :data:`INTERVENTION_STATS`, then ``max_dev.<u>`` and ``jerk_max.<u>`` per command component.
+    """
     comps = component_names(u_columns)
     return list(INTERVENTION_STATS) + [f"max_dev.{c}" for c in comps] + [f"jerk_max.{c}" for c in comps]
 
@@ -313,9 +388,21 @@ def acceptance_stats(time, status, u, u_nom, demand=None, names: Sequence[str] |
 def pilot_acceptance(result, cols: dict, authority: str | None = None) -> dict:
     """:func:`acceptance_stats` of a recorded run from a filter's signal names (its ``filter_signals``).
 
-    ``cols`` names ``status``, ``u`` and ``u_nom`` (columns or lists of columns); ``authority`` the column of the
-    pilot's authority (demanding where it is below 1).  Statistics whose columns were not recorded are NaN; the
-    statistic names are :func:`intervention_columns` of ``cols["u"]``.
+    Parameters
+    ----------
+    result : simulation result
+        The recorded run: ``result.columns``, ``result.time`` [s] and ``result[column]`` arrays of n samples.
+    cols : dict
+        ``status``: the status column; ``u`` and ``u_nom``: the filtered and nominal command columns (a name or
+        a list of names, of equal length).
+    authority : str, optional
+        Column of the pilot's authority in [0, 1]; the filter still demands to act where it is below 1.
+
+    Returns
+    -------
+    dict
+        Statistic name (:func:`intervention_columns` of ``cols["u"]``) -> value; all NaN when a needed column was
+        not recorded.
     """
     u = cols.get("u")
     u = [u] if isinstance(u, str) else list(u or [])
@@ -362,7 +449,23 @@ class ActivationRate:
 
 
 def activation_rate(records: Sequence[dict], filter: str, confidence: float = 0.95) -> ActivationRate | None:
-    """The activation rate of ``filter`` over run records (run.json dicts), None when no run has its statistics."""
+    """The activation rate of ``filter`` over the run records of a campaign, with its Wilson score interval.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        Run records (run.json dicts); a run counts when ``record["filters"][filter]["activation_episodes"]``
+        is present, and as activated when it is above 0.
+    filter : str
+        Name of the filter block.
+    confidence : float
+        Confidence level of the interval, in (0, 1).
+
+    Returns
+    -------
+    ActivationRate or None
+        None when no run has the filter's statistics.
+    """
     from scipy.stats import binomtest
 
     eps = [r.get("filters", {}).get(filter, {}).get("activation_episodes") for r in records]

@@ -112,9 +112,14 @@ class RTAConfig:
     horizon : float
         Prediction horizon [s].
     terrain : ElevationGrid, optional
-        Terrain term; with ``floor_ft`` the clearance kept above it [ft].
+        Terrain term.
+    floor_ft : float
+        Clearance kept above the terrain [ft].
     fence : Fence, optional
-        Geofence term; ``orbit`` adds the steady-turn check at the end of each prediction.
+        Geofence term.
+    orbit : bool
+        Add to the fence term the check of the steady turn each backup ends in (its circle at the end of the
+        prediction, for a bank above 5 deg).
     orbit_radius_factor : float
         Ratio of the aircraft's steady-turn radius to the coordinated level turn's ``V^2 cos^2(gamma) / (g
         tan|phi|)`` at the same bank (>= 1; the orbit's circle is checked at the larger radius, tangent to the
@@ -128,8 +133,9 @@ class RTAConfig:
         on (False); one flag for all, or one per other aircraft (a right-of-way protocol:
         :mod:`testbed.rta.traffic`).
     barrier : {"distance", "ttc"}
-        Separation term: the distance ``|r| - D``, or the time-to-collision form with ``ttc_s`` [s] (module
-        docstring).
+        Separation term: the distance ``|r| - D``, or the time-to-collision form (module docstring).
+    ttc_s : float
+        Time to collision ``T_c`` kept with ``barrier = "ttc"`` [s] (> 0 then, 0 with ``"distance"``).
     h_on, h_full : float
         Blending ramp [ft]: the filter acts below ``h_on`` and applies the escape alone below ``h_full``.
     switch_margin : float
@@ -148,6 +154,10 @@ class RTAConfig:
         Distance from the pilot's command under which the hand-back happens: load factor [-], roll rate [rad/s].
     lat0, lon0 : float
         Origin of the flat-earth map [deg].
+    name : str
+        Name of the filter (error messages, the C form).
+    extra : dict
+        Free annotations carried with the configuration; the filter does not read them.
     """
 
     backups: tuple[Backup, ...]
@@ -212,15 +222,34 @@ class RTAConfig:
 
     @property
     def n_steps(self) -> int:
+        """Prediction steps over the horizon: ``round(horizon / dt)``."""
         return int(round(self.horizon / self.dt))
 
     def input_names(self) -> list[tuple[str, str]]:
+        """The filter's inputs in order, with their units.
+
+        Returns
+        -------
+        list of (str, str)
+            ``(name, unit)``: the state (:data:`STATE_INPUTS`), the pilot's command ``n_cmd_nom`` [-] and
+            ``p_cmd_nom`` [rad/s], then ``t<j>_<field>`` (:data:`TRAFFIC_FIELDS`) per other aircraft.
+        """
         ins = [(s, u) for s, u, _ in STATE_INPUTS] + [("n_cmd_nom", ""), ("p_cmd_nom", "rad/s")]
         for j in range(self.n_traffic):
             ins += [(f"t{j + 1}_{f}", u) for f, u in zip(TRAFFIC_FIELDS, _TRAFFIC_UNITS)]
         return ins
 
     def output_names(self) -> list[tuple[str, str]]:
+        """The filter's outputs in order, with their units.
+
+        Returns
+        -------
+        list of (str, str)
+            ``(name, unit)``: the command ``n_cmd`` [-] and ``p_cmd`` [rad/s], the pilot's command echoed,
+            ``status``, ``policy``, the chosen clearance ``h`` [ft], the blending weight ``lam``, the chosen
+            ``backup`` index, ``h_<backup>`` [ft] per backup, the present ``margin`` [ft], ``t_crit`` [s],
+            ``episodes``, ``clip`` and ``solve_time`` [s].
+        """
         outs = [("n_cmd", ""), ("p_cmd", "rad/s"), ("n_cmd_nom", ""), ("p_cmd_nom", "rad/s"), ("status", ""),
                 ("policy", ""), ("h", "ft"), ("lam", ""), ("backup", "")]
         outs += [(f"h_{b.name}", "ft") for b in self.backups]
@@ -313,6 +342,13 @@ class RTAFilter:
     # -- Python reference ---------------------------------------------------------------------------
     @staticmethod
     def initial_state() -> list[float]:
+        """The filter's state before its first step: inactive, no backup locked, no previous pilot command.
+
+        Returns
+        -------
+        list of float
+            ``(c_n, v_n, c_p, v_p, lock, status, episodes, un_prev, up_prev, has_prev)``, 10 values.
+        """
         return [0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 
     def _state_of(self, u: Sequence[float], off: int) -> list[float]:
@@ -400,7 +436,22 @@ class RTAFilter:
         return hmin, tmin, hend
 
     def python_step(self, u: Sequence[float], state: list[float]) -> tuple[list[float], list[float]]:
-        """Outputs (:attr:`output_names`) and the state after the step, from inputs ``u`` and ``state``."""
+        """One step of the filter in Python (the reference for the C step), the state not committed.
+
+        Parameters
+        ----------
+        u : sequence of float
+            Inputs in :meth:`RTAConfig.input_names` order, in their units.
+        state : list of float
+            The state before the step (:meth:`initial_state`).
+
+        Returns
+        -------
+        outputs : list of float
+            In :attr:`output_names` order (:meth:`RTAConfig.output_names`).
+        state : list of float
+            The state after the step.
+        """
         t0 = time.perf_counter()
         cfg, m, sh = self.cfg, self.cfg.model, self.cfg.shaper
         c_n, v_n, c_p, v_p, lock, st_prev, episodes, un_prev, up_prev, has_prev = state
@@ -486,8 +537,25 @@ class RTAFilter:
         return "".join(lines)
 
     def c_form(self, *, step_size: float | None = None):
-        """The :class:`~testbed.native.cform.CForm` of the filter (stateful: the deviation, its rate, the locked
-        backup, the episode count and the pilot's last command live in the buffer)."""
+        """The :class:`~testbed.native.cform.CForm` of the filter.
+
+        It is stateful: the shaped command, its rate, the locked backup, the episode count and the pilot's last
+        command live in the buffer.
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The step the form will be advanced with [s]; it must equal the configured ``step``.
+
+        Returns
+        -------
+        CForm
+
+        Raises
+        ------
+        ExportError
+            When ``step_size`` differs from the configured step (the command shaper is integrated over it).
+        """
         from testbed.native.cform import CForm, CVariable, ExportError
 
         cfg = self.cfg
@@ -523,12 +591,31 @@ class RTAFilter:
 
     # -- stepping ------------------------------------------------------------------------------------
     def reset(self) -> None:
+        """Return to :meth:`initial_state`, on the Python path and in the C engine's buffer."""
         self.state = self.initial_state()
         if self._c is not None:
             self._c.reset(self._c.io)
 
     def step(self, u: Sequence[float], engine: str | None = None) -> list[float]:
-        """One step (outputs) with the state committed; ``engine`` forces ``"python"`` or ``"c"``."""
+        """One step of the filter, its state committed.
+
+        Parameters
+        ----------
+        u : sequence of float
+            Inputs in :meth:`RTAConfig.input_names` order, in their units.
+        engine : {"python", "c"}, optional
+            Force an engine; by default the C one when it was built.
+
+        Returns
+        -------
+        list of float
+            Outputs in :attr:`output_names` order.
+
+        Raises
+        ------
+        ConfigurationError
+            When ``engine = "c"`` and the C engine was not built.
+        """
         if engine == "python" or (engine is None and self._c is None):
             out, self.state = self.python_step(u, self.state)
             return out

@@ -46,7 +46,22 @@ FT = 0.3048
 
 
 def smooth_min(values: Sequence[float], kappa: float) -> float:
-    """``-(1/kappa) ln sum exp(-kappa v)``, evaluated shifted by the minimum (never overflows)."""
+    """``-(1/kappa) ln sum exp(-kappa v)``: a smooth lower bound of the minimum, within ``ln(N)/kappa`` of it.
+
+    Evaluated shifted by the minimum, so that it never overflows.
+
+    Parameters
+    ----------
+    values : sequence of float
+        The N values (here distances [ft]), N >= 1.
+    kappa : float
+        Sharpness [1 / unit of the values], > 0.
+
+    Returns
+    -------
+    float
+        In the unit of the values; the value itself when N = 1.
+    """
     m = min(values)
     if len(values) == 1:
         return m
@@ -54,7 +69,20 @@ def smooth_min(values: Sequence[float], kappa: float) -> float:
 
 
 def smooth_max(values: Sequence[float], kappa: float) -> float:
-    """``(1/kappa) ln sum exp(kappa v) - ln(N)/kappa``: a smooth lower bound of the maximum."""
+    """``(1/kappa) ln sum exp(kappa v) - ln(N)/kappa``: a smooth lower bound of the maximum.
+
+    Parameters
+    ----------
+    values : sequence of float
+        The N values (here distances [ft]), N >= 1.
+    kappa : float
+        Sharpness [1 / unit of the values], > 0.
+
+    Returns
+    -------
+    float
+        In the unit of the values, within ``ln(N)/kappa`` below the maximum; the value itself when N = 1.
+    """
     m = max(values)
     if len(values) == 1:
         return m
@@ -153,7 +181,25 @@ class Fence:
         object.__setattr__(self, "zones", tuple(self.zones))
 
     def zone_values(self, z: Zone, north: float, east: float, h: float, radius: float = 0.0) -> list[float]:
-        """The half-plane and band distances of zone ``z`` [ft], positive on the safe side (module docstring)."""
+        """The half-plane and band distances of zone ``z``, positive on the safe side (module docstring).
+
+        Parameters
+        ----------
+        z : Zone
+            The zone.
+        north, east : float
+            Position [m].
+        h : float
+            Altitude [ft].
+        radius : float
+            Radius of an orbit around ``(north, east)`` [ft], taken from every edge distance (0: a point).
+
+        Returns
+        -------
+        list of float
+            One distance per edge, then the floor and the ceiling terms when finite (scaled by ``band_scale``)
+            [ft].
+        """
         d = [(nn * north + ne * east + off) / FT for nn, ne, off in z.edges()]
         w = self.band_scale
         if z.kind == "keep_in":
@@ -171,16 +217,46 @@ class Fence:
         return vals
 
     def margin(self, north: float, east: float, h: float, radius: float = 0.0) -> float:
-        """Composed barrier [ft] at ``(north, east)`` [m] and altitude ``h`` [ft] (``radius`` [ft]: of an orbit)."""
+        """The composed (smooth) barrier of the fence, less ``margin_ft``: >= 0 on the safe side.
+
+        Parameters
+        ----------
+        north, east : float
+            Position [m].
+        h : float
+            Altitude [ft].
+        radius : float
+            Radius of an orbit around ``(north, east)`` [ft] (0: a point; module docstring).
+
+        Returns
+        -------
+        float
+            Barrier value [ft].
+        """
         k = self.kappa
         per = [smooth_min(v, k) if z.kind == "keep_in" else smooth_max(v, k)
                for z in self.zones for v in (self.zone_values(z, north, east, h, radius),)]
         return smooth_min(per, k) - self.margin_ft
 
     def distance(self, north: float, east: float, h: float | None) -> float:
-        """Clearance from the fence [ft], not smoothed: the min over zones of the zone's clearance (half-plane
-        distances and, unless ``h`` is None, the altitude bands); negative inside a forbidden volume.  Exact
-        inside a keep-in polygon, a lower bound of the distance outside a keep-out polygon near its corners."""
+        """Clearance from the fence, not smoothed: the minimum over the zones of the zone's clearance.
+
+        A zone's clearance is made of its half-plane distances and, unless ``h`` is None, its altitude bands
+        (not scaled by ``band_scale``).  Exact inside a keep-in polygon, a lower bound of the distance outside a
+        keep-out polygon near its corners.
+
+        Parameters
+        ----------
+        north, east : float
+            Position [m].
+        h : float or None
+            Altitude [ft]; None leaves the bands out (horizontal clearance only).
+
+        Returns
+        -------
+        float
+            Clearance [ft], negative inside a forbidden volume.
+        """
         out = math.inf
         for z in self.zones:
             d = [(nn * north + ne * east + off) / FT for nn, ne, off in z.edges()]

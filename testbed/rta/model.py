@@ -218,12 +218,36 @@ BACKUP_FIELDS = ("bank", "n_pull", "gamma", "hold", "k_phi", "p_max", "window", 
 
 
 def start_altitude(b: tuple[float, ...], h: float) -> float:
-    """The altitude ``h_0`` backup row ``b`` holds from altitude ``h`` [ft]: ``h`` itself, or its capture altitude."""
+    """The altitude ``h_0`` that backup row ``b`` holds when it starts at altitude ``h``.
+
+    Parameters
+    ----------
+    b : tuple of float
+        Backup row (:meth:`Backup.constants`, :data:`BACKUP_FIELDS` order).
+    h : float
+        Altitude at the start of the prediction [ft].
+
+    Returns
+    -------
+    float
+        ``h`` itself, or the backup's capture altitude ``altitude_ft`` [ft] (a row with ``hold = 2``).
+    """
     return b[2] if b[3] == 2.0 else h
 
 
 def wrap(a: float) -> float:
-    """Angle wrapped to ``[-pi, pi)``."""
+    """Angle wrapped to ``[-pi, pi)``.
+
+    Parameters
+    ----------
+    a : float
+        Angle [rad].
+
+    Returns
+    -------
+    float
+        The same angle in ``[-pi, pi)`` [rad].
+    """
     return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
 
 
@@ -233,8 +257,26 @@ def _sat(v: float, lo: float, hi: float) -> float:
 
 def backup_command(b: tuple[float, ...], x, h0: float, m: AircraftModel, cg: float | None = None,
                    cphi: float | None = None) -> tuple[float, float]:
-    """Target command ``(n_t, p_t)`` of backup row ``b`` (:meth:`Backup.constants`) at state ``x``
-    (``cg``, ``cphi``: ``cos(gamma)`` and ``cos(phi)`` when the caller has them)."""
+    """Target command ``(n_t, p_t)`` of a backup manoeuvre at a state of the design model (module docstring).
+
+    Parameters
+    ----------
+    b : tuple of float
+        Backup row (:meth:`Backup.constants`, :data:`BACKUP_FIELDS` order).
+    x : sequence of float, length 8
+        Aircraft state ``(N [m], E [m], h [ft], V [ft/s], gamma [rad], chi [rad], phi [rad], n [-])``.
+    h0 : float
+        Altitude held by a level backup [ft] (:func:`start_altitude`).
+    m : AircraftModel
+        The design model (command bounds, side force).
+    cg, cphi : float, optional
+        ``cos(gamma)`` and ``cos(phi)`` when the caller has them (computed from ``x`` when ``cg`` is None).
+
+    Returns
+    -------
+    n_t, p_t : float
+        Load-factor [-] and roll-rate [rad/s] targets, within the model's command bounds.
+    """
     bank, n_pull, gam_t, hold, k_phi, p_max, window, k_gam, k_h, gam_max, n_low = b
     h, V, gam, phi = x[2], x[3], x[4], x[6]
     if cg is None:
@@ -251,7 +293,30 @@ def backup_command(b: tuple[float, ...], x, h0: float, m: AircraftModel, cg: flo
 
 
 def rhs(x, s, b, h0: float, m: AircraftModel, sh: Shaper):
-    """Time derivatives of the aircraft state ``x`` (8) and the shaper state ``s`` (4) under backup ``b``."""
+    """Time derivatives of the closed loop (design model and command shaper) under a backup manoeuvre.
+
+    Parameters
+    ----------
+    x : sequence of float, length 8
+        Aircraft state ``(N [m], E [m], h [ft], V [ft/s], gamma [rad], chi [rad], phi [rad], n [-])``.
+    s : sequence of float, length 4
+        Shaper state ``(n_c [-], n_c' [1/s], p_c [rad/s], p_c' [rad/s^2])``.
+    b : tuple of float
+        Backup row (:meth:`Backup.constants`).
+    h0 : float
+        Altitude held by a level backup [ft].
+    m : AircraftModel
+        The design model.
+    sh : Shaper
+        The command shaper.
+
+    Returns
+    -------
+    dx : tuple of float, length 8
+        Derivative of ``x`` (units of ``x`` per s).
+    ds : tuple of float, length 4
+        Derivative of ``s`` (units of ``s`` per s).
+    """
     _, _, _, V, gam, chi, phi, n = x
     cn, vn, cp, vp = s
     sgam, cg = math.sin(gam), math.cos(gam)
@@ -269,7 +334,30 @@ def rhs(x, s, b, h0: float, m: AircraftModel, sh: Shaper):
 
 
 def rk4(x, s, b, h0: float, m: AircraftModel, sh: Shaper, dt: float):
-    """One RK4 step of the closed loop under backup ``b``: ``(x, s)`` after ``dt``."""
+    """One RK4 step of the closed loop (:func:`rhs`) under backup ``b``.
+
+    Parameters
+    ----------
+    x : sequence of float, length 8
+        Aircraft state (:func:`rhs`).
+    s : sequence of float, length 4
+        Shaper state (:func:`rhs`).
+    b : tuple of float
+        Backup row (:meth:`Backup.constants`).
+    h0 : float
+        Altitude held by a level backup [ft].
+    m : AircraftModel
+        The design model.
+    sh : Shaper
+        The command shaper.
+    dt : float
+        Step [s].
+
+    Returns
+    -------
+    x, s : list of float
+        The states after ``dt``.
+    """
     k1x, k1s = rhs(x, s, b, h0, m, sh)
     x2 = [a + 0.5 * dt * d for a, d in zip(x, k1x)]
     s2 = [a + 0.5 * dt * d for a, d in zip(s, k1s)]
@@ -287,7 +375,28 @@ def rk4(x, s, b, h0: float, m: AircraftModel, sh: Shaper, dt: float):
 
 
 def shaper_step(d: float, v: float, target: float, rate: float, sh: Shaper, h: float) -> tuple[float, float]:
-    """One RK4 step of one shaper channel (``target`` held): ``(d, v)`` after ``h``."""
+    """One RK4 step of one shaper channel, its target held (module docstring).
+
+    Parameters
+    ----------
+    d : float
+        Shaped command (channel unit: g for load factor, rad/s for roll rate).
+    v : float
+        Its rate (channel unit / s).
+    target : float
+        Target command (channel unit).
+    rate : float
+        Largest command rate of the channel (channel unit / s; :attr:`Shaper.n_rate` or :attr:`Shaper.p_rate`).
+    sh : Shaper
+        The shaper (gains).
+    h : float
+        Step [s].
+
+    Returns
+    -------
+    d, v : float
+        Command and rate after ``h``.
+    """
     def f(c, w):
         return w, sh.k_v * (_sat(sh.k_c * (target - c), -rate, rate) - w)
     a1, b1 = f(d, v)

@@ -54,7 +54,20 @@ def _radii(lat0_deg: float) -> tuple[float, float]:
 
 
 def lat_lon_to_north_east(lat_deg, lon_deg, lat0_deg: float = 0.0, lon0_deg: float = 0.0):
-    """North and east [m] of a geodetic position (flat earth around ``(lat0, lon0)``)."""
+    """North and east [m] of a geodetic position (flat earth around ``(lat0, lon0)``; module docstring).
+
+    Parameters
+    ----------
+    lat_deg, lon_deg : float or array_like
+        Geodetic latitude and longitude [deg] (arrays broadcast).
+    lat0_deg, lon0_deg : float
+        Origin of the map [deg].
+
+    Returns
+    -------
+    north, east : float or numpy.ndarray
+        Position relative to the origin [m], shaped like the broadcast inputs.
+    """
     rm, rn = _radii(lat0_deg)
     k = math.pi / 180.0
     return ((np.asarray(lat_deg, float) - lat0_deg) * k * rm,
@@ -62,7 +75,20 @@ def lat_lon_to_north_east(lat_deg, lon_deg, lat0_deg: float = 0.0, lon0_deg: flo
 
 
 def north_east_to_lat_lon(north_m, east_m, lat0_deg: float = 0.0, lon0_deg: float = 0.0):
-    """Inverse of :func:`lat_lon_to_north_east` (for JSBSim's ``ic/lat-geod-deg``, ``ic/long-gc-deg``)."""
+    """Inverse of :func:`lat_lon_to_north_east` (for JSBSim's ``ic/lat-geod-deg``, ``ic/long-gc-deg``).
+
+    Parameters
+    ----------
+    north_m, east_m : float or array_like
+        Position relative to the origin [m] (arrays broadcast).
+    lat0_deg, lon0_deg : float
+        Origin of the map [deg].
+
+    Returns
+    -------
+    lat, lon : float or numpy.ndarray
+        Geodetic latitude and longitude [deg], shaped like the broadcast inputs.
+    """
     rm, rn = _radii(lat0_deg)
     k = 180.0 / math.pi
     return (lat0_deg + np.asarray(north_m, float) / rm * k,
@@ -70,7 +96,18 @@ def north_east_to_lat_lon(north_m, east_m, lat0_deg: float = 0.0, lon0_deg: floa
 
 
 def map_constants(lat0_deg: float = 0.0, lon0_deg: float = 0.0) -> tuple[float, float, float, float]:
-    """``(lat0, lon0, m per deg of latitude, m per deg of longitude)`` of the flat-earth map."""
+    """The constants of the flat-earth map around ``(lat0, lon0)`` (for the filters' C code).
+
+    Parameters
+    ----------
+    lat0_deg, lon0_deg : float
+        Origin of the map [deg].
+
+    Returns
+    -------
+    tuple of float
+        ``(lat0 [deg], lon0 [deg], m per deg of latitude, m per deg of longitude)``.
+    """
     rm, rn = _radii(lat0_deg)
     k = math.pi / 180.0
     return lat0_deg, lon0_deg, k * rm, k * rn * math.cos(math.radians(lat0_deg))
@@ -90,6 +127,8 @@ class ElevationGrid:
         Elevations [ft], at least 2 x 2.
     name : str
         What it is (reports, the FMU's description).
+    params : dict
+        The generator parameters it was made with (:func:`make_terrain`; empty for a grid given as values).
     """
 
     north0: float
@@ -112,10 +151,22 @@ class ElevationGrid:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """``(n_north, n_east)``: the number of grid points along north and east."""
         return self.values.shape
 
     def elevation(self, north, east):
-        """Bilinear elevation [ft] at ``(north, east)`` [m] (arrays broadcast; held flat beyond the edges)."""
+        """Bilinear elevation [ft] at ``(north, east)`` [m], held flat beyond the edges.
+
+        Parameters
+        ----------
+        north, east : float or array_like
+            Position [m] (arrays broadcast).
+
+        Returns
+        -------
+        numpy.ndarray
+            Elevation [ft], shaped like the broadcast inputs.
+        """
         v = self.values
         ni, nj = v.shape
         fi = np.clip((np.asarray(north, float) - self.north0) / self.step, 0.0, ni - 1.0)
@@ -129,7 +180,18 @@ class ElevationGrid:
         return self.elevation(north, east)
 
     def scalar(self, north: float, east: float) -> float:
-        """:meth:`elevation` of one point, in plain floats (the per-step path of the Python blocks)."""
+        """:meth:`elevation` of one point, in plain floats (the per-step path of the Python blocks).
+
+        Parameters
+        ----------
+        north, east : float
+            Position [m].
+
+        Returns
+        -------
+        float
+            Elevation [ft].
+        """
         v = self.values
         ni, nj = v.shape
         fi = min(max((north - self.north0) / self.step, 0.0), ni - 1.0)
@@ -141,7 +203,19 @@ class ElevationGrid:
         return (1 - a) * ((1 - b) * r0[j] + b * r0[j + 1]) + a * ((1 - b) * r1[j] + b * r1[j + 1])
 
     def c_table(self, prefix: str = "tbr_dem") -> str:
-        """The grid as C: ``#define``s of its geometry and a ``static const double`` table (row-major)."""
+        """The grid as C: ``#define``s of its geometry and a ``static const double`` table (row-major).
+
+        Parameters
+        ----------
+        prefix : str
+            Name of the table; the macros are ``<PREFIX>_NI``, ``_NJ`` (grid size), ``_N0``, ``_E0`` (origin [m])
+            and ``_STEP`` (spacing [m]).
+
+        Returns
+        -------
+        str
+            C source; the table holds the elevations [ft].
+        """
         ni, nj = self.values.shape
         body = ",\n".join(", ".join(repr(float(x)) for x in row) for row in self.values)
         return (f"#define {prefix.upper()}_NI {ni}\n#define {prefix.upper()}_NJ {nj}\n"
@@ -150,6 +224,12 @@ class ElevationGrid:
                 f"static const double {prefix}[{ni * nj}] = {{\n{body}\n}};\n")
 
     def describe(self) -> str:
+        """One line for reports: name, grid size, spacing and extent [m], elevation range [ft].
+
+        Returns
+        -------
+        str
+        """
         ni, nj = self.values.shape
         return (f"{self.name}: {ni} x {nj} grid, {self.step:g} m spacing, north {self.north0:g}..."
                 f"{self.north0 + (ni - 1) * self.step:g} m, east {self.east0:g}...{self.east0 + (nj - 1) * self.step:g}"
