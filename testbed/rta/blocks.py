@@ -72,7 +72,17 @@ class RTAFilterBlock(PythonBlock):
         self._memo = memo
 
     def c_form(self, *, step_size: float | None = None):
-        """The filter's :class:`~testbed.native.cform.CForm` (:meth:`RTAFilter.c_form`)."""
+        """The filter's :class:`~testbed.native.cform.CForm` (:meth:`RTAFilter.c_form`).
+
+        Parameters
+        ----------
+        step_size : float, optional
+            The step the form will be advanced with [s]; it must equal the configuration's ``step``.
+
+        Returns
+        -------
+        CForm
+        """
         return self.reference.c_form(step_size=step_size)
 
     def initialize(self, t0: float) -> None:
@@ -192,7 +202,10 @@ class GuidedPilotBlock(PythonBlock):
     rate_deg : float
         Rate of the flight-path reference [deg/s].
     bank_max_deg, p_max, k_chi, k_phi, k_h, gamma_lim_deg : float
-        Guidance limits and gains.
+        Guidance limits and gains: bank limit [deg], roll-rate limit [rad/s], heading, bank and altitude gains
+        [1/s], flight-path limit of the altitude hold [deg].
+    k_gam : float
+        Flight-path gain of the load-factor command [1/s].
     shaper : Shaper
         The pilot's stick smoothing.
     aware : bool
@@ -284,10 +297,22 @@ class LowLevelPilotBlock(PythonBlock):
         Height above the terrain ahead [ft].
     lookahead_s : float
         Look-ahead time [s].
+    gamma_up_deg, gamma_down_deg : float
+        Largest climb and descent angles of the terrain following [deg].
+    leg_range_s : (float, float)
+        Range of the leg durations [s] (drawn uniformly).
+    turn_range_deg : (float, float)
+        Range of the heading change at the end of a leg [deg] (drawn uniformly, left or right at even odds).
+    bank_range_deg : (float, float)
+        Range of the bank limit of a leg [deg] (drawn uniformly; the first leg uses the upper end).
     seed : int
         Seed of the legs (headings, banks, durations).
+    k_h : float
+        Altitude gain [1/s] (``gamma_ref = sat(k_h (h_ref - h) / V, -gamma_down, gamma_up)``).
     lat0, lon0 : float
         Map origin [deg].
+    shaper : Shaper
+        The pilot's stick smoothing.
     """
 
     def __init__(self, name: str, grid: ElevationGrid, heading_deg: float | None = None, agl_ft: float = 800.0,
@@ -402,6 +427,15 @@ class FenceMonitorBlock(PythonBlock):
 
     Inputs ``lat``, ``lon`` [deg], ``h`` [ft]; outputs ``distance`` [ft] and ``horizontal`` [ft] (the same
     without the altitude bands), ``north``, ``east`` [m].
+
+    Parameters
+    ----------
+    name : str
+    fence : Fence
+        The geofence.
+    lat0, lon0 : float
+        Origin of the flat-earth map [deg] (:func:`~testbed.rta.terrain.lat_lon_to_north_east`).
+    step_size : float, optional
     """
 
     def __init__(self, name: str, fence, lat0: float = 0.0, lon0: float = 0.0,
@@ -429,6 +463,28 @@ class ProfilePilotBlock(PythonBlock):
     9.6 g, so a profile reaches the aircraft's g-limit by its bank limit.
 
     Inputs: the state (:data:`~testbed.rta.engine.STATE_INPUTS`); outputs ``n_cmd``, ``p_cmd`` [rad/s], ``leg``.
+
+    Parameters
+    ----------
+    name : str
+    legs : sequence of (float, float, float, float)
+        Rows ``(t_start [s], heading [deg true], altitude [ft], bank limit [deg])``, at least one, start times
+        increasing, bank limits within (0, 89) deg.
+    p_max : float
+        Roll-rate limit [rad/s].
+    k_chi, k_phi : float
+        Heading and bank gains [1/s].
+    k_h : float
+        Altitude gain [1/s].
+    k_gam : float
+        Flight-path gain of the load-factor command [1/s].
+    gamma_lim_deg : float
+        Flight-path limit of the altitude hold [deg].
+    n_min, n_max : float
+        Load-factor command limits [-].
+    shaper : Shaper
+        The pilot's stick smoothing.
+    step_size : float, optional
     """
 
     def __init__(self, name: str, legs: Sequence[Sequence[float]], p_max: float = 1.5, k_chi: float = 0.3,

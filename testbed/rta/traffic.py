@@ -169,9 +169,24 @@ class TrafficLinkBlock(PythonBlock):
 
 
 def group_traffic_ports(block: PythonBlock, n_traffic: int) -> None:
-    """Regroup a block's scalar inputs ``t<j>_<field>`` (:data:`~testbed.rta.engine.TRAFFIC_FIELDS`, the last
-    ``n_traffic * len(TRAFFIC_FIELDS)`` inputs) into one vector port ``t<j>`` per other aircraft.  The flat input
-    list (``block.u``) and its order are unchanged: only the ports that address it are."""
+    """Regroup a block's scalar traffic inputs ``t<j>_<field>`` into one vector port ``t<j>`` per other aircraft.
+
+    The flat input list (``block.u``) and its order are unchanged: only the ports that address it are.  The block
+    is changed in place.
+
+    Parameters
+    ----------
+    block : PythonBlock
+        A block whose last ``n_traffic * len(TRAFFIC_FIELDS)`` inputs are ``t<j>_<field>``
+        (:data:`~testbed.rta.engine.TRAFFIC_FIELDS`, in that order).
+    n_traffic : int
+        Number of other aircraft.
+
+    Raises
+    ------
+    ConfigurationError
+        When the block's last inputs are not the traffic fields.
+    """
     ntf = len(TRAFFIC_FIELDS)
     k = len(block.inputs) - n_traffic * ntf
     names = [p.name for p in block.inputs[k:]]
@@ -252,7 +267,20 @@ ENCOUNTERS = {
 
 
 def lat_lon_of(north_m: float, east_m: float, lat0: float = 0.0, lon0: float = 0.0) -> tuple[float, float]:
-    """Geodetic latitude and longitude [deg] of a point of the flat-earth map (:mod:`testbed.rta.terrain`)."""
+    """Geodetic latitude and longitude of a point of the flat-earth map (:mod:`testbed.rta.terrain`).
+
+    Parameters
+    ----------
+    north_m, east_m : float
+        Position relative to the origin [m].
+    lat0, lon0 : float
+        Origin of the map [deg].
+
+    Returns
+    -------
+    lat, lon : float
+        Geodetic latitude and longitude [deg].
+    """
     _, _, kn, ke = map_constants(lat0, lon0)
     return lat0 + north_m / kn, lon0 + east_m / ke
 
@@ -268,6 +296,23 @@ def encounter_ics(kind: str, runs: int, seed: int, t_cpa: tuple[float, float] = 
     conflict inside any separation radius larger than ``hypot(miss, dh)``.  Speeds and the intruder's track
     relative to the own come from :data:`ENCOUNTERS` (``kind``: head-on, crossing from either side, or
     overtaking from behind).  For ``overtaking`` the intruder is the faster aircraft behind.
+
+    Parameters
+    ----------
+    kind : {"head_on", "crossing", "overtaking"}
+        Encounter geometry (:data:`ENCOUNTERS`).
+    runs : int
+        Number of draws.
+    seed : int
+        Seed of the draws (same seed, same draws).
+    t_cpa : (float, float)
+        Range of the time to the closest point of approach [s].
+    miss_ft : (float, float)
+        Range of the horizontal miss distance [ft] (signed: the side of the pass).
+    dh_ft : (float, float)
+        Range of the intruder's altitude offset [ft].
+    altitude_ft : float
+        Altitude of the own aircraft [ft].
 
     Returns
     -------
@@ -322,6 +367,19 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
     one ``link`` (kind ``traffic_link``) and one ``sep`` (kind ``separation_monitor``).  ICs are left to the
     caller (``blocks[a]["ic"]``).
 
+    Parameters
+    ----------
+    names : sequence of str
+        The aircraft, in right-of-way order.
+    latency : float
+        Delay of the traffic data link [s].
+    period : float
+        Sample period of the traffic data link [s].
+    filter_fields : dict, optional
+        More fields of every filter's table (kind ``rta_collision``), e.g. its backups or radius.
+    pilot_fields : dict, optional
+        More fields of every pilot's table (kind ``guided_pilot``).
+
     Returns
     -------
     (dict, list of str)
@@ -359,9 +417,30 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
 
 def ring_ics(names: Sequence[str], radius_ft: float = 30000.0, kts: float = 450.0, altitude_ft: float = 10000.0,
              offset_deg: float = 2.0) -> dict[str, dict]:
-    """Initial conditions of ``len(names)`` aircraft on a circle, each flying towards the centre (a converging
-    encounter of all of them at once, ``radius / V`` later); the tracks are turned by ``offset_deg`` so that no
-    two are exactly opposite (the symmetric head-on of two identical filters)."""
+    """Initial conditions of ``len(names)`` aircraft on a circle, each flying towards the centre.
+
+    A converging encounter of all of them at once, ``radius / V`` later; the tracks are turned by ``offset_deg``
+    so that no two are exactly opposite (the symmetric head-on of two identical filters), and the altitudes are
+    staggered by 0, 50 and 100 ft in turn.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The aircraft, placed at equal bearings from north around the map origin.
+    radius_ft : float
+        Radius of the circle [ft].
+    kts : float
+        True airspeed of every aircraft [kt].
+    altitude_ft : float
+        Altitude of the first aircraft [ft].
+    offset_deg : float
+        Offset of every track from the centre [deg].
+
+    Returns
+    -------
+    dict of str to dict
+        Per aircraft name, its JSBSim ``ic/...`` values.
+    """
     out = {}
     for i, a in enumerate(names):
         bearing = 360.0 * i / len(names)
@@ -379,6 +458,25 @@ def ring_draws(names: Sequence[str], runs: int, seed: int, radius_ft: tuple[floa
     """Monte Carlo draws of a converging encounter of all ``names`` at once: per draw the ring's radius and
     rotation, and per aircraft its speed, its track's offset from the centre and its altitude offset (drawn);
     every aircraft starts on the ring and flies towards its centre.  Values rounded as :func:`encounter_ics`'s.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The aircraft.
+    runs : int
+        Number of draws.
+    seed : int
+        Seed of the draws (same seed, same draws).
+    radius_ft : (float, float)
+        Range of the ring's radius [ft].
+    kts : (float, float)
+        Range of each aircraft's true airspeed [kt].
+    track_deg : (float, float)
+        Range of each track's offset from the centre [deg].
+    dh_ft : (float, float)
+        Range of each aircraft's altitude offset from ``altitude_ft`` [ft].
+    altitude_ft : float
+        Nominal altitude [ft].
 
     Returns
     -------
