@@ -76,12 +76,35 @@ class BrakeSchedule:
         return float(np.interp(t, self.times, self.values))
 
     def u_min(self, t: float) -> float:
-        """The braking limit as a force, ``-c_d(t) m g`` [N]."""
+        """The braking limit as a force, ``-c_d(t) m g`` [N] (``m = 1650 kg``).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        float
+            The lower bound of the wheel force [N], negative.
+        """
         return -self(t) * M * G
 
 
 def acc_design(v0: float = V_LEAD) -> DesignModel:
-    """``(v, z)`` ACC design model with parameters ``v0`` [m/s] and ``u_min`` [N] (module docstring)."""
+    """The ``(v, z)`` ACC design model with parameters ``v0`` [m/s] and ``u_min`` [N] (module docstring).
+
+    Parameters
+    ----------
+    v0 : float
+        Default lead speed [m/s] (the parameter's value until an input port sets it).
+
+    Returns
+    -------
+    DesignModel
+        State ``(v [m/s], z [m])``, input the wheel force ``u`` [N] bounded above by ``0.4 m g``, parameters
+        ``(v0 [m/s], u_min [N])`` (``u_min`` defaults to ``-0.37 m g``).
+    """
     v, z = ca.SX.sym("v"), ca.SX.sym("z")
     v0s, umin = ca.SX.sym("v0"), ca.SX.sym("u_min")
     f = ca.vertcat(-rolling_resistance(v) / M, v0s - v)
@@ -112,6 +135,26 @@ def acc_pacbf(*, p1_star: float = 1.0, p2_star: float = 1.0, k_p: float = 1.0, c
     the filter brake first and adapt the penalties only for what the braking
     limit cannot deliver (with cheap adaptation it relaxes instead of braking
     and ends up closer than the limit allows).
+
+    Parameters
+    ----------
+    p1_star, p2_star : float
+        Nominal penalties [1/s] (:class:`~testbed.predictive.pacbf.PACBF`).
+    k_p : float
+        Gain of the CBF keeping ``p_1 >= 0`` [1/s].
+    clf_rate : float
+        Rate of the CLF that returns ``p_1`` to ``p1_star`` [1/s].
+    weight_nu, weight_p2 : float
+        Cost weights of ``nu_1^2`` and ``(p_2 - p2_star)^2`` (the force deviation costs 1 per g squared).
+    compiled : {"auto", True, False}
+        Build the QP's C engine.
+    name : str
+        Name of the filter.
+
+    Returns
+    -------
+    PACBF
+        On the gap ``b = z - l0`` [m], ``l0 = 10 m``, with the braking limit ``u >= u_min`` as a row.
     """
     return PACBF(acc_design(), _gap, p1_star=p1_star, p2_star=p2_star, k_p=k_p, clf_rate=clf_rate,
                  clf_penalty=1.0, weight_u=_WU, weight_nu=weight_nu, weight_p2=weight_p2, u_lower=[_brake],
@@ -120,7 +163,30 @@ def acc_pacbf(*, p1_star: float = 1.0, p2_star: float = 1.0, k_p: float = 1.0, c
 
 def acc_racbf(*, k1: float = 1.0, k2: float = 1.0, r_star: float = 2.0, k_r: float = 1.0, clf_rate: float = 1.0,
               weight_nu: float = 1.0, compiled: bool | str = "auto", name: str = "racbf") -> RACBF:
-    """The RACBF of the ACC gap (reservoir ``r(0) = r_star`` [m/s])."""
+    """The RACBF of the ACC gap (reservoir ``r(0) = r_star`` [m/s]).
+
+    Parameters
+    ----------
+    k1, k2 : float
+        Class-K gains [1/s] (:class:`~testbed.predictive.pacbf.RACBF`).
+    r_star : float
+        Nominal and initial relaxation reservoir [m/s].
+    k_r : float
+        Gain of the CBF keeping ``r >= 0`` [1/s].
+    clf_rate : float
+        Rate of the CLF that refills the reservoir [1/s].
+    weight_nu : float
+        Cost weight of ``nu^2`` (the force deviation costs 1 per g squared).
+    compiled : {"auto", True, False}
+        Build the QP's C engine.
+    name : str
+        Name of the filter.
+
+    Returns
+    -------
+    RACBF
+        On the gap ``b = z - l0`` [m], ``l0 = 10 m``, with the braking limit ``u >= u_min`` as a row.
+    """
     return RACBF(acc_design(), _gap, k1=k1, k2=k2, r_star=r_star, k_r=k_r, clf_rate=clf_rate, clf_penalty=1.0,
                  weight_u=_WU, weight_nu=weight_nu, u_lower=[_brake], compiled=compiled, name=name, h_unit="m")
 
@@ -130,13 +196,42 @@ def acc_hocbf(*, k1: float = 1.0, k2: float = 1.0, compiled: bool | str = "auto"
 
     The backup law ``u = u_min`` is an expression of the design model's parameter, generated to C with the
     rows (the filter keeps its C engine and exports as an FMU).
+
+    Parameters
+    ----------
+    k1, k2 : float
+        Class-K gains of the HOCBF [1/s].
+    compiled : {"auto", True, False}
+        Build the QP's C engine.
+    name : str
+        Name of the filter.
+
+    Returns
+    -------
+    SafetyFilter
+        On the gap ``b = z - l0`` [m], ``l0 = 10 m``, with the braking limit ``u >= u_min`` as a row.
     """
     return hocbf_filter(acc_design(), _gap, k1=k1, k2=k2, weight_u=_WU, u_lower=[_brake], backup_expr=_brake,
                         compiled=compiled, name=name, h_unit="m")
 
 
 def nominal_force(v: float, k: float = 0.5, v_des: float = V_DES) -> float:
-    """Nominal cruise force ``Fr(v) + m k (v_des - v)``, clipped to ``[-0.37, 0.4] m g`` [N]."""
+    """Nominal cruise force ``Fr(v) + m k (v_des - v)``, clipped to ``[-0.37, 0.4] m g``.
+
+    Parameters
+    ----------
+    v : float
+        Speed [m/s].
+    k : float
+        Speed gain [1/s].
+    v_des : float
+        Desired speed [m/s].
+
+    Returns
+    -------
+    float
+        Wheel force [N].
+    """
     u = rolling_resistance(v) + M * k * (v_des - v)
     return float(min(max(u, -0.37 * M * G), CA * M * G))
 
@@ -146,7 +241,24 @@ def simulate(filt, *, schedule: BrakeSchedule = BrakeSchedule(), t_end: float = 
     """Closed loop without the co-simulation core (for quick studies and tests): RK4 plant, saturated input.
 
     ``filt`` is a :class:`~testbed.predictive.pacbf.PACBF`, :class:`~testbed.predictive.pacbf.RACBF`
-    or a plain :class:`~testbed.filters.SafetyFilter` (the HOCBF).
+    or a plain :class:`~testbed.filters.SafetyFilter` (the HOCBF).  The nominal force is
+    :func:`nominal_force`; the filter's force is clipped to ``[u_min(t), 0.4 m g]``; the plant is stepped by
+    RK4 in ten substeps per sample.
+
+    Parameters
+    ----------
+    filt : PACBF, RACBF or SafetyFilter
+        The filter on the ACC design model (:func:`acc_design`).
+    schedule : BrakeSchedule
+        The braking limit over time.
+    t_end : float
+        Duration [s].
+    dt : float
+        Sample time of the filter [s].
+    x0 : (float, float)
+        Initial speed [m/s] and gap [m].
+    v0 : float
+        Lead speed [m/s].
 
     Returns
     -------

@@ -93,7 +93,18 @@ class TerrainRamp:
         return k, s1
 
     def expr(self, s):
-        """``T(s)`` [ft] on casadi SX or numbers."""
+        """The terrain elevation ``T(s)`` on casadi symbols or numbers.
+
+        Parameters
+        ----------
+        s : float, numpy.ndarray or casadi.SX
+            Ground distance [m].
+
+        Returns
+        -------
+        float, numpy.ndarray or casadi.SX
+            Elevation [ft], of the type and shape of ``s``.
+        """
         k, s1 = self._parts()
         if isinstance(s, (ca.SX, ca.MX, ca.DM)):
             sp = lambda z: ca.log1p(ca.exp(-ca.fabs(z))) + ca.fmax(z, 0)  # noqa: E731 - stable softplus
@@ -107,7 +118,19 @@ class TerrainRamp:
 
 @dataclass(frozen=True)
 class PointMass:
-    """Point-mass design model constants (see the module docstring)."""
+    """Point-mass design model constants (see the module docstring).
+
+    Parameters
+    ----------
+    tau_n : float
+        Load-factor response time constant [s].
+    k_i : float
+        Induced-drag deceleration per ``n^2 - 1`` [ft/s^2].
+    n_min, n_max : float
+        Load-factor command bounds [-].
+    p_max : float
+        Roll-rate command bound [rad/s].
+    """
 
     tau_n: float = 0.35
     k_i: float = 0.33
@@ -118,7 +141,21 @@ class PointMass:
 
 @dataclass(frozen=True)
 class EscapeManoeuvre:
-    """Roll-wings-level-then-pull escape: gains and escape-set thresholds (SI angles)."""
+    """Roll-wings-level-then-pull escape: gains and escape-set thresholds (SI angles).
+
+    Parameters
+    ----------
+    n_pull : float
+        Load factor of the pull once wings level [-].
+    k_phi : float
+        Roll gain, ``p0 = sat(-k_phi phi, +-p_max)`` [1/s].
+    p_max : float
+        Roll-rate bound of the escape [rad/s].
+    gamma_m : float
+        Climb angle relative to the terrain that ends the escape [rad].
+    phi_e : float
+        Bank within which the wings count as level for the escape set [rad].
+    """
 
     n_pull: float = 5.0
     k_phi: float = 2.0
@@ -128,7 +165,22 @@ class EscapeManoeuvre:
 
 
 def design_model(pm: PointMass = PointMass()):
-    """``(x, f, G)`` of the point-mass design model (SX)."""
+    """The point-mass design model ``x' = f(x) + G(x) u`` as casadi expressions (module docstring).
+
+    Parameters
+    ----------
+    pm : PointMass
+        The constants (``tau_n`` and ``k_i`` enter the dynamics).
+
+    Returns
+    -------
+    x : casadi.SX, shape (6, 1)
+        State ``(s [m], h [ft], V [ft/s], gamma [rad], phi [rad], n [-])``.
+    f : casadi.SX, shape (6, 1)
+        Drift (units of ``x`` per s).
+    G : casadi.SX, shape (6, 2)
+        Input matrix of ``u = (n_cmd [-], p_cmd [rad/s])``.
+    """
     x = ca.SX.sym("x", 6)
     _, _, V, gam, phi, n = ca.vertsplit(x)
     f = ca.vertcat(FT * V * ca.cos(gam), V * ca.sin(gam), -G_FT * ca.sin(gam) - pm.k_i * (n * n - 1.0),
@@ -197,7 +249,35 @@ def dive_pilot(t: float, x, *, gamma_dive: float, phi_dive: float, t_push: float
 
     ``gamma_ref`` moves from 0 to ``gamma_dive`` at ``rate`` [rad/s], ``phi_ref = phi_dive``;
     ``n_cmd = cos(gamma)/cos(phi) + k_gamma (gamma_ref - gamma) V/g``, ``p_cmd = k_phi (phi_ref - phi)``,
-    both clipped.  ``x = (s, h, V, gamma, phi, n)``.  Returns ``(n_cmd, p_cmd)``.
+    both clipped.
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    x : sequence of float, length 6
+        State ``(s [m], h [ft], V [ft/s], gamma [rad], phi [rad], n [-])``.
+    gamma_dive : float
+        Flight-path angle of the dive [rad] (negative: down).
+    phi_dive : float
+        Bank of the dive [rad].
+    t_push : float
+        Start of the dive [s].
+    rate : float
+        Rate of the flight-path reference [rad/s].
+    k_gamma : float
+        Flight-path gain [1/s].
+    k_phi : float
+        Bank gain [1/s].
+    n_limits : (float, float)
+        Load-factor command limits [-].
+    p_max : float
+        Roll-rate command limit [rad/s].
+
+    Returns
+    -------
+    n_cmd, p_cmd : float
+        Load-factor [-] and roll-rate [rad/s] commands.
     """
     _, _, V, gam, phi, _ = x
     if t < t_push:
@@ -235,15 +315,48 @@ class InnerLoop:
         self.integ = 0.0
 
     def reset(self) -> None:
+        """Zero the load-factor integrator."""
         self.integ = 0.0
 
     def commands(self, n_cmd: float, p_cmd: float, nz: float, p: float) -> tuple[float, float]:
+        """The stick commands at the present integrator state (the integrator does not move).
+
+        Parameters
+        ----------
+        n_cmd : float
+            Load-factor command [g].
+        p_cmd : float
+            Roll-rate command [rad/s].
+        nz : float
+            Measured normal load factor [g] (JSBSim ``accelerations/Nz``).
+        p : float
+            Measured roll rate [rad/s].
+
+        Returns
+        -------
+        elevator, aileron : float
+            Normalised stick commands in [-1, 1] (negative elevator: nose up).
+        """
         e = n_cmd - nz
         de = -(self.k_p * e + self.k_i * self.integ)
         da = self.k_ff * p_cmd + self.k_r * (p_cmd - p)
         return min(max(de, -1.0), 1.0), min(max(da, -1.0), 1.0)
 
     def advance(self, n_cmd: float, nz: float, h: float) -> None:
+        """Integrate the load-factor error over a step, with anti-windup.
+
+        The integrator moves while the elevator is unsaturated, or while saturated when the error drives it back
+        out of saturation.
+
+        Parameters
+        ----------
+        n_cmd : float
+            Load-factor command [g].
+        nz : float
+            Measured normal load factor [g].
+        h : float
+            Step [s].
+        """
         e = n_cmd - nz
         de = -(self.k_p * e + self.k_i * self.integ)
         if -1.0 < de < 1.0 or (de >= 1.0 and e > 0) or (de <= -1.0 and e < 0):

@@ -305,6 +305,33 @@ def hocbf_filter(model: DesignModel, b, *, k1: float = 1.0, k2: float = 1.0, wei
     ``controller(x, p, u_nom) -> u`` applied on infeasible steps
     (:class:`~testbed.filters.Backup`; default the slack policy); ``backup_expr``: the same as an
     expression ``fn(model) -> SX`` (generated to C, exportable).
+
+    Parameters
+    ----------
+    model : DesignModel
+        Control-affine design model.
+    b : callable or casadi.SX
+        The constraint ``b(x, p) >= 0``, relative degree 2.
+    k1, k2 : float
+        Class-K gains ``alpha_i(s) = k_i s`` [1/s].
+    weight_u : float or sequence of float
+        Diagonal QP weight per input.
+    u_lower : sequence of (float, callable or None), optional
+        Extra lower-bound rows per input, ``u_j >= lower_j(x, p)`` (as for :class:`PACBF`).
+    backup : callable, optional
+        ``controller(x, p, u_nom) -> u`` applied on infeasible steps.
+    backup_expr : callable, optional
+        The backup as an expression ``fn(model) -> SX`` (used when ``backup`` is None).
+    compiled : {"auto", True, False}
+        Build the QP's C engine.
+    name : str
+        Name of the filter.
+    h_unit : str
+        Unit of ``b`` (logged barrier value).
+
+    Returns
+    -------
+    SafetyFilter
     """
     rows: list[Barrier] = [ZeroingCBF(b, [Linear(k1), Linear(k2)], name="hocbf", relative_degree=2)]
     rows += _lower_rows(model.m, u_lower or [None] * model.m, "u")
