@@ -76,13 +76,32 @@ class Straight:
     v_cmd = V_CMD
 
     def positions(self, z1, z2):
-        """``(l1, l2)`` as pairs of floats (numbers) or of casadi expressions."""
+        """The cars' positions ``l1 = (z1, 0)`` and ``l2 = (0, z2)`` from their path coordinates.
+
+        Parameters
+        ----------
+        z1, z2 : float or casadi.SX
+            Path coordinates of car 1 and car 2 [m].
+
+        Returns
+        -------
+        l1, l2 : tuple of (float or casadi.SX)
+            ``(x, y)`` of each car [m], numbers for numbers, casadi expressions for symbols.
+        """
         return (z1, 0.0 * z1), (0.0 * z2, z2)
 
 
 @dataclass(frozen=True)
 class LeftTurn:
-    """Unprotected left turn (module docstring); ``w`` lane offset [m], ``R`` turn radius [m]."""
+    """Unprotected left turn (module docstring).
+
+    Parameters
+    ----------
+    w : float
+        Lane offset from the road's centre line [m], > 0.
+    R : float
+        Radius of car 2's turn [m], > ``w``.
+    """
 
     w: float = 3.0
     R: float = 10.0
@@ -95,6 +114,18 @@ class LeftTurn:
             raise ConfigurationError(f"left turn: need R > w > 0, got w = {self.w}, R = {self.R}")
 
     def positions(self, z1, z2):
+        """The cars' positions ``l1 = (w, z1)`` and ``l2(z2)`` (the turning path of the module docstring).
+
+        Parameters
+        ----------
+        z1, z2 : float or casadi.SX
+            Path coordinates of car 1 and car 2 [m].
+
+        Returns
+        -------
+        l1, l2 : tuple of (float or casadi.SX)
+            ``(x, y)`` of each car [m], numbers for numbers, casadi expressions for symbols.
+        """
         w, R = self.w, self.R
         c = R - w
         arc = 0.5 * math.pi * R
@@ -116,7 +147,22 @@ GEOMETRIES = {"straight": Straight, "left_turn": LeftTurn}
 
 
 def geometry(name: str):
-    """The geometry ``name`` (a key of :data:`GEOMETRIES`)."""
+    """The geometry ``name`` with its default dimensions.
+
+    Parameters
+    ----------
+    name : {"straight", "left_turn"}
+        A key of :data:`GEOMETRIES`.
+
+    Returns
+    -------
+    Straight or LeftTurn
+
+    Raises
+    ------
+    ConfigurationError
+        On an unknown name.
+    """
     try:
         return GEOMETRIES[name]()
     except KeyError:
@@ -125,7 +171,20 @@ def geometry(name: str):
 
 
 def separation(geo, z1, z2):
-    """Distance between the cars ``|l1(z1) - l2(z2)|`` (numbers or casadi)."""
+    """Distance between the cars ``|l1(z1) - l2(z2)|``.
+
+    Parameters
+    ----------
+    geo : Straight or LeftTurn
+        The geometry.
+    z1, z2 : float or casadi.SX
+        Path coordinates [m].
+
+    Returns
+    -------
+    float or casadi.SX
+        Distance [m] (a casadi expression when either coordinate is symbolic).
+    """
     (a, b), (c, d) = geo.positions(z1, z2)
     if isinstance(z1, (ca.SX, ca.MX)) or isinstance(z2, (ca.SX, ca.MX)):
         return ca.sqrt((a - c) ** 2 + (b - d) ** 2)
@@ -133,7 +192,26 @@ def separation(geo, z1, z2):
 
 
 def cars_model(geo=None, rho: float = RHO):
-    """``(x, f, g, h)`` of the two double integrators (SX) on ``geo`` (default :class:`Straight`)."""
+    """The two double integrators ``x' = f + g u`` and their safety function, as casadi expressions.
+
+    Parameters
+    ----------
+    geo : Straight or LeftTurn, optional
+        The geometry (default :class:`Straight`).
+    rho : float
+        Separation kept [m].
+
+    Returns
+    -------
+    x : casadi.SX, shape (4, 1)
+        State ``(z1, z2 [m], v1, v2 [m/s])``.
+    f : casadi.SX, shape (4, 1)
+        Drift.
+    g : casadi.SX, shape (4, 2)
+        Input matrix of the accelerations ``(a1, a2)`` [m/s^2].
+    h : casadi.SX
+        ``|l1 - l2| - rho`` [m], ``>= 0`` safe.
+    """
     geo = Straight() if geo is None else geo
     x = ca.SX.sym("x", 4)
     f = ca.vertcat(x[2], x[3], 0.0, 0.0)
@@ -143,12 +221,42 @@ def cars_model(geo=None, rho: float = RHO):
 
 
 def nominal_expr(x: ca.SX, v_cmd: Sequence[float] = V_CMD, k: float = K_NOM) -> ca.SX:
-    """``u_nom(x) = -k ((v1, v2) - v_cmd)`` as SX."""
+    """The nominal speed hold ``u_nom(x) = -k ((v1, v2) - v_cmd)`` as a casadi expression.
+
+    Parameters
+    ----------
+    x : casadi.SX, shape (4, 1)
+        State ``(z1, z2 [m], v1, v2 [m/s])``.
+    v_cmd : (float, float)
+        Commanded speeds [m/s].
+    k : float
+        Speed gain [1/s].
+
+    Returns
+    -------
+    casadi.SX, shape (2, 1)
+        Accelerations [m/s^2].
+    """
     return ca.vertcat(-k * (x[2] - v_cmd[0]), -k * (x[3] - v_cmd[1]))
 
 
 def nominal(x, v_cmd: Sequence[float] = V_CMD, k: float = K_NOM) -> tuple[float, float]:
-    """The nominal controller on numbers [m/s^2]."""
+    """The nominal speed hold ``u_nom(x) = -k ((v1, v2) - v_cmd)`` on numbers.
+
+    Parameters
+    ----------
+    x : sequence of float, length 4
+        State ``(z1, z2 [m], v1, v2 [m/s])``.
+    v_cmd : (float, float)
+        Commanded speeds [m/s].
+    k : float
+        Speed gain [1/s].
+
+    Returns
+    -------
+    a1, a2 : float
+        Accelerations [m/s^2].
+    """
     return -k * (x[2] - v_cmd[0]), -k * (x[3] - v_cmd[1])
 
 
@@ -156,7 +264,39 @@ def pcbf_filter(*, gamma: float = 0.5, alpha: float = 1.0, m_power: float = 2.0,
                 dt: float = 0.05,
                 subsamples: int = 2, v_cmd: Sequence[float] = V_CMD, k: float = K_NOM,
                 compiled: bool | str = "auto", name: str = "pcbf", geo=None, rho: float = RHO) -> PCBF:
-    """The predictive CBF of the intersection (module docstring) on ``geo`` (default straight)."""
+    """The predictive CBF of the intersection (module docstring).
+
+    Parameters
+    ----------
+    gamma : float
+        Gain of ``m(lambda) = gamma lambda^p`` [m / s^p].
+    alpha : float
+        Linear class-K gain [1/s].
+    m_power : float
+        ``p >= 1``.
+    horizon : float
+        Prediction horizon [s].
+    dt : float
+        Prediction step [s].
+    subsamples : int
+        Samples of ``h`` per step.
+    v_cmd : (float, float)
+        Commanded speeds of the path function's nominal controller [m/s].
+    k : float
+        Its speed gain [1/s].
+    compiled : {"auto", True, False}
+        Build the C engine.
+    name : str
+        Name of the filter.
+    geo : Straight or LeftTurn, optional
+        The geometry (default :class:`Straight`).
+    rho : float
+        Separation kept [m].
+
+    Returns
+    -------
+    PCBF
+    """
     x, f, g, h = cars_model(geo, rho)
     return PCBF(x, f, g, h, nominal_expr(x, v_cmd, k), alpha=alpha, gamma=gamma, m_power=m_power, dt=dt,
                 horizon=horizon,
@@ -166,7 +306,26 @@ def pcbf_filter(*, gamma: float = 0.5, alpha: float = 1.0, m_power: float = 2.0,
 
 def ecbf_filter(*, poles: Sequence[float] = (1.0, 2.0), compiled: bool | str = "auto", name: str = "ecbf",
                 geo=None, rho: float = RHO):
-    """The exponential CBF comparison (relative degree 2), a :class:`~testbed.filters.SafetyFilter`."""
+    """The exponential CBF comparison (relative degree 2), a :class:`~testbed.filters.SafetyFilter`.
+
+    Parameters
+    ----------
+    poles : sequence of float
+        Poles of the exponential CBF [1/s].
+    compiled : {"auto", True, False}
+        Build the QP's C engine.
+    name : str
+        Name of the filter.
+    geo : Straight or LeftTurn, optional
+        The geometry (default :class:`Straight`).
+    rho : float
+        Separation kept [m].
+
+    Returns
+    -------
+    SafetyFilter
+        Inputs unbounded; barrier ``sep`` [m].
+    """
     from testbed.barriers import DesignModel, ExponentialCBF
     from testbed.filters import SafetyFilter
 
@@ -182,7 +341,31 @@ def ecbf_filter(*, poles: Sequence[float] = (1.0, 2.0), compiled: bool | str = "
 
 def nmpc_filter(*, horizon: float = 10.0, dt: float = 0.1, v_cmd: Sequence[float] = V_CMD, k: float = K_NOM,
                 geo=None, rho: float = RHO, max_iter: int = 100, name: str = "nmpc"):
-    """The NMPC comparison with the PCBF's horizon (:class:`~testbed.predictive.nmpc.NMPCFilter`)."""
+    """The NMPC comparison with the PCBF's horizon (:class:`~testbed.predictive.nmpc.NMPCFilter`).
+
+    Parameters
+    ----------
+    horizon : float
+        Horizon [s].
+    dt : float
+        Node spacing [s].
+    v_cmd : (float, float)
+        Commanded speeds of the nominal controller the cost tracks [m/s].
+    k : float
+        Its speed gain [1/s].
+    geo : Straight or LeftTurn, optional
+        The geometry (default :class:`Straight`).
+    rho : float
+        Separation kept [m].
+    max_iter : int
+        IPOPT iteration limit per solve.
+    name : str
+        Name of the filter.
+
+    Returns
+    -------
+    NMPCFilter
+    """
     from testbed.predictive.nmpc import NMPCFilter
 
     x, f, g, h = cars_model(geo, rho)
@@ -194,7 +377,23 @@ def simulate(filt, *, t_end: float = 10.0, dt: float = 0.02, x0: Sequence[float]
              rho: float = RHO) -> dict[str, np.ndarray]:
     """Closed loop (exact double-integrator step with the input held) without the co-simulation core.
 
-    ``geo`` (default straight) gives the paths, its ``x0`` and ``v_cmd`` the start and the nominal speeds.
+    ``geo`` (default straight) gives the paths, its ``x0`` and ``v_cmd`` the start and the nominal speeds.  The
+    filter's acceleration is applied as it comes (no bound).
+
+    Parameters
+    ----------
+    filt : PCBF, NMPCFilter or SafetyFilter
+        The filter (:func:`pcbf_filter`, :func:`nmpc_filter`, :func:`ecbf_filter`).
+    t_end : float
+        Duration [s].
+    dt : float
+        Sample time [s].
+    x0 : sequence of float, length 4, optional
+        Initial state ``(z1, z2 [m], v1, v2 [m/s])`` (default the geometry's).
+    geo : Straight or LeftTurn, optional
+        The geometry (default :class:`Straight`).
+    rho : float
+        Separation of the recorded ``h`` [m].
 
     Returns
     -------
