@@ -108,12 +108,38 @@ STATE_UNITS = ("m",) * 3 + ("m/s",) * 3 + ("m",) * 3 + ("m/s",) * 3
 
 
 def orbit_radius(v: float = V_ORBIT, mu: float = MU) -> float:
-    """Radius of the circular orbit of speed ``v`` [m]."""
+    """Radius of the circular orbit of speed ``v``: ``mu / v^2``.
+
+    Parameters
+    ----------
+    v : float
+        Orbital speed [m/s].
+    mu : float
+        Gravitational parameter [m^3/s^2].
+
+    Returns
+    -------
+    float
+        Radius [m].
+    """
     return mu / (v * v)
 
 
 def orbital_period(v: float = V_ORBIT, mu: float = MU) -> float:
-    """Period of the circular orbit of speed ``v`` [s]."""
+    """Period of the circular orbit of speed ``v``: ``2 pi R / v``.
+
+    Parameters
+    ----------
+    v : float
+        Orbital speed [m/s].
+    mu : float
+        Gravitational parameter [m^3/s^2].
+
+    Returns
+    -------
+    float
+        Period [s].
+    """
     return 2.0 * math.pi * orbit_radius(v, mu) / v
 
 
@@ -121,6 +147,25 @@ def crossing_angle(sample_time: float = 0.143, rho: float = RHO, v: float = V_OR
     """Orbit-plane angle [rad] whose head-on pass lasts ``sample_time`` inside the keep-out ball.
 
     ``2 rho / v_rel = sample_time`` with ``v_rel = 2 v sin(angle / 2)``.
+
+    Parameters
+    ----------
+    sample_time : float
+        Time the pass through the centre of the ball lasts [s].
+    rho : float
+        Keep-out radius [m].
+    v : float
+        Orbital speed of both satellites [m/s].
+
+    Returns
+    -------
+    float
+        Crossing angle [rad].
+
+    Raises
+    ------
+    ConfigurationError
+        When no angle gives that time (``rho / (v sample_time)`` not in (0, 1]).
     """
     s = rho / (v * sample_time)
     if not 0.0 < s <= 1.0:
@@ -134,8 +179,25 @@ def initial_state(*, angle_deg: float = 137.9, t_c: float = 1500.0, v: float = V
 
     Satellite 1 orbits in the x-y plane, satellite 2 in a plane tilted by
     ``angle_deg`` about the x axis; both are ``n t_c`` behind the node
-    ``(R, 0, 0)`` (``n = v / R``).  ``offset`` [m] moves satellite 2 along its
-    orbit (a nonzero miss distance).
+    ``(R, 0, 0)`` (``n = v / R``).
+
+    Parameters
+    ----------
+    angle_deg : float
+        Angle between the orbit planes [deg].
+    t_c : float
+        Time at which both reach the node [s].
+    v : float
+        Orbital speed of both [m/s].
+    mu : float
+        Gravitational parameter [m^3/s^2].
+    offset : float
+        Arc length by which satellite 2 is moved forward along its orbit [m] (a nonzero miss distance).
+
+    Returns
+    -------
+    numpy.ndarray, shape (12,)
+        ``(r1 [m], v1 [m/s], r2 [m], v2 [m/s])``, 3 components each, Earth-centred inertial frame.
     """
     R = orbit_radius(v, mu)
     n = v / R
@@ -152,7 +214,24 @@ def initial_state(*, angle_deg: float = 137.9, t_c: float = 1500.0, v: float = V
 
 
 def two_body(mu: float = MU):
-    """``(x, f, g)`` of the two satellites (SX; 12 states, 6 thrust accelerations)."""
+    """The two-body dynamics ``x' = f(x) + g u`` of the two satellites as casadi expressions.
+
+    The gravity term is softened by 1 m^2 (``|r|^2 + 1`` in place of ``|r|^2``), as in the plant FMU.
+
+    Parameters
+    ----------
+    mu : float
+        Gravitational parameter [m^3/s^2].
+
+    Returns
+    -------
+    x : casadi.SX, shape (12, 1)
+        State ``(r1 [m], v1 [m/s], r2 [m], v2 [m/s])``.
+    f : casadi.SX, shape (12, 1)
+        Drift.
+    g : casadi.SX, shape (12, 6)
+        Input matrix of the thrust accelerations ``(a1, a2)`` [m/s^2].
+    """
     x = ca.SX.sym("x", 12)
     parts = []
     for k in (0, 6):
@@ -313,6 +392,19 @@ class ClosestApproachPCBF(PredictiveEngine):
                 "engine's C code (tb_pred.c) implements the sampled reduction, a different filter")
 
     def c_form(self, **kw):
+        """Refuse the export: this filter has no C form (:meth:`c_form_refusal`).
+
+        Parameters
+        ----------
+        **kw
+            The keywords of :meth:`PredictiveEngine.c_form <testbed.predictive.engine.PredictiveEngine.c_form>`
+            (not used).
+
+        Raises
+        ------
+        ExportError
+            Always.
+        """
         from testbed.native.cform import ExportError
 
         raise ExportError(f"satellite PCBF {self.name!r} cannot be exported: {self.c_form_refusal()}")
@@ -451,13 +543,43 @@ class ClosestApproachPCBF(PredictiveEngine):
 
 
 def satellite_pcbf(**kw) -> ClosestApproachPCBF:
-    """The predictive CBF of the satellites (keywords of :class:`ClosestApproachPCBF`)."""
+    """The predictive CBF of the satellites.
+
+    Parameters
+    ----------
+    **kw
+        Keywords of :class:`ClosestApproachPCBF` (``rho``, ``gamma``, ``alpha``, ``horizon``, ``dt``, ``mu``,
+        ``compiled``, ``name``).
+
+    Returns
+    -------
+    ClosestApproachPCBF
+    """
     return ClosestApproachPCBF(**kw)
 
 
 def satellite_ecbf(*, poles: Sequence[float] = (0.5, 1.0), rho: float = RHO, mu: float = MU,
                    compiled: bool | str = "auto", name: str = "ecbf"):
-    """Exponential CBF of ``h = |r1 - r2| - rho`` on the two-body model (relative degree 2), a SafetyFilter."""
+    """Exponential CBF of ``h = |r1 - r2| - rho`` on the two-body model (relative degree 2).
+
+    Parameters
+    ----------
+    poles : sequence of float
+        Poles of the exponential CBF [1/s].
+    rho : float
+        Keep-out radius [m].
+    mu : float
+        Gravitational parameter [m^3/s^2].
+    compiled : {"auto", True, False}
+        Build the QP's C engine.
+    name : str
+        Name of the filter.
+
+    Returns
+    -------
+    SafetyFilter
+        Inputs the thrust accelerations [m/s^2], unbounded; barrier ``sep`` [m].
+    """
     from testbed.barriers import DesignModel, ExponentialCBF
     from testbed.filters import SafetyFilter
 
