@@ -81,7 +81,15 @@ DEG = math.pi / 180.0
 
 @dataclass(frozen=True)
 class Terrain:
-    """Hill plus building terrain of Table 2 (lengths in m)."""
+    """Hill plus building terrain of Table 2 (eqs. 22-24, module docstring).
+
+    Parameters
+    ----------
+    a_h, b_h, c_h, d_h : float
+        Hill: height of each hump, half the spacing of the humps, width, centre [m].
+    a_b, b_b, c_b, d_b : float
+        Building: half its height, half its width, edge width, centre [m].
+    """
 
     a_h: float = 6.5
     b_h: float = 2.8
@@ -93,7 +101,18 @@ class Terrain:
     d_b: float = 250.0
 
     def expr(self, x1):
-        """``y_T(x1)`` [m] on casadi SX or numpy arrays (eqs. 22-24)."""
+        """The terrain height ``y_T(x1)`` (eqs. 22-24) on casadi symbols or numpy arrays.
+
+        Parameters
+        ----------
+        x1 : numpy.ndarray or casadi.SX
+            Horizontal position [m].
+
+        Returns
+        -------
+        numpy.ndarray or casadi.SX
+            Terrain height [m], of the type and shape of ``x1``.
+        """
         if isinstance(x1, (ca.SX, ca.MX, ca.DM)):
             # one exp per function (testbed.predictive.hyperbolic): the prediction samples the terrain
             # hundreds of times per step
@@ -148,7 +167,29 @@ class Terrain:
 
 @dataclass(frozen=True)
 class EscapeParameters:
-    """Escape controller and escape set parameters (Table 3, SI units), plus ``k_S`` and ``phi`` (not in the seed)."""
+    """Escape controller and escape set parameters (Table 3, SI units), plus ``k_S`` and ``phi`` (not in the seed).
+
+    Parameters
+    ----------
+    theta0 : float
+        Largest pitch reference, ``x5d = -theta0 tanh(x3 / v0)`` [rad].
+    theta1 : float
+        Pitch-error scale of the pitch-rate reference [rad].
+    omega0 : float
+        Largest pitch-rate correction [rad/s].
+    v0 : float
+        Horizontal-speed scale of the pitch reference [m/s].
+    v_n, theta_n, omega_n : float
+        Normalising horizontal speed [m/s], pitch [rad] and pitch rate [rad/s] of the escape measure ``eps``.
+    eps0 : float
+        Escape-set threshold of ``eps`` [-].
+    alpha_c : float
+        Class-K gain of the filter, ``alpha(z) = alpha_c z`` [1/s].
+    k_s : float
+        Sliding gain of the pitch-rate loop [rad/s^2].
+    phi : float
+        Boundary layer of the sliding term, ``sat(e_omega / phi)`` [rad/s].
+    """
 
     theta0: float = 20.0 * DEG
     theta1: float = 5.0 * DEG
@@ -164,7 +205,28 @@ class EscapeParameters:
 
 
 def uam_design(model: UAMModel | None = None, p=None):
-    """Numeric design model of the UAM: ``(x, f0, G, (c, l, u_bar), model)`` at parameters ``p``."""
+    """Numeric design model of the UAM: the plant model's equations at fixed parameters.
+
+    Parameters
+    ----------
+    model : UAMModel, optional
+        The plant model (default :class:`~testbed.models.UAMModel` with Table 1).
+    p : array_like, optional
+        Its parameter values (default ``model.default_parameters()``).
+
+    Returns
+    -------
+    x : casadi.SX, shape (6, 1)
+        State ``(x, y [m], vx, vy [m/s], theta [rad], omega [rad/s])``.
+    f0 : casadi.SX, shape (6, 1)
+        Drift.
+    G : casadi.SX, shape (6, 2)
+        Input matrix of ``(u1, u2)`` [m/s^2].
+    consts : (float, float, float)
+        ``(c [1/m], l [m], u_bar [m/s^2])``: drag constant, ``2 I_y / (m L)``, input scale.
+    model : UAMModel
+        The plant model used.
+    """
     model = model or UAMModel()
     pv = model.default_parameters() if p is None else np.asarray(p, float)
     f0 = ca.substitute(model.f0, model.p, ca.DM(pv))
@@ -174,7 +236,28 @@ def uam_design(model: UAMModel | None = None, p=None):
 
 
 def uam_escape(x: ca.SX, f0: ca.SX, G: ca.SX, consts, params: EscapeParameters = EscapeParameters()):
-    """Escape controller ``u0(x)`` (eqs. 32-37) and escape event ``max(eps - eps0, -x4)`` as SX."""
+    """Escape controller ``u0(x)`` (eqs. 32-37) and escape event ``max(eps - eps0, -x4)`` as casadi expressions.
+
+    Parameters
+    ----------
+    x : casadi.SX, shape (6, 1)
+        State symbols (:func:`uam_design`).
+    f0 : casadi.SX, shape (6, 1)
+        Drift.
+    G : casadi.SX, shape (6, 2)
+        Input matrix.
+    consts : (float, float, float)
+        ``(c [1/m], l [m], u_bar [m/s^2])`` (:func:`uam_design`).
+    params : EscapeParameters
+        Gains and escape-set thresholds.
+
+    Returns
+    -------
+    u0 : casadi.SX, shape (2, 1)
+        Escape command ``(u1, u2)`` [m/s^2], within the input box (``u1 = 2 u_bar``: full thrust).
+    event : casadi.SX
+        Escape event, ``<= 0`` in the escape set.
+    """
     c, ell, ubar = consts
     P = params
     a = 2.0 * ubar
@@ -244,6 +327,24 @@ def uam_hocbf(*, terrain: Terrain = Terrain(), alpha1: float = 1.0, alpha2: floa
     ``h`` has relative degree 2 (in ``u1`` only: ``L_G L_f h = [cos x5 - y_T' sin x5, 0]``);
     ``psi1 = h' + alpha1 h``, row ``psi1' + alpha2 psi1 >= 0``.  Built with
     :class:`testbed.filters.SafetyFilter` (default slack policy on infeasible steps).
+
+    Parameters
+    ----------
+    terrain : Terrain
+        The terrain.
+    alpha1, alpha2 : float
+        Class-K gains [1/s].
+    weight : sequence of float, shape (2,)
+        Diagonal QP weight on ``(u1, u2)``.
+    compiled : {"auto", True, False}
+        Build the QP's C engine.
+    name : str
+        Name of the filter.
+
+    Returns
+    -------
+    SafetyFilter
+        Barrier ``terrain`` [m].
     """
     from testbed.barriers import DesignModel, Linear, ZeroingCBF
     from testbed.filters import SafetyFilter
