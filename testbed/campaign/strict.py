@@ -43,7 +43,22 @@ def _wants_number(tp) -> bool:
 
 
 def loose_values(value, tp, path: str) -> list[str]:
-    """Places in ``value`` where ``tp`` asks for a number and gets a bool or a str (one message each)."""
+    """Places in ``value`` where ``tp`` asks for a number and gets a bool or a str (one message each).
+
+    Parameters
+    ----------
+    value : object
+        The raw value of the campaign file (TOML / JSON types: bool, str, numbers, lists, tables).
+    tp : type or typing annotation
+        The annotation of the field the value goes into (unions, lists, tuples, dicts and models followed).
+    path : str
+        The key path of the value, used in the messages (``blocks.f16.ic.ic/h-sl-ft``).
+
+    Returns
+    -------
+    list of str
+        One message per bool or str found where only a number is accepted; empty when there is none.
+    """
     if isinstance(value, bool):
         if _wants_number(tp) and not _admits(tp, bool):
             return [f"{path}: expected a number, got the boolean {str(value).lower()}"]

@@ -12,6 +12,20 @@ from pathlib import Path
 
 
 def main(argv: list[str]) -> int:
+    """Run one campaign run in this process (the entry point of a spawned worker).
+
+    Parameters
+    ----------
+    argv : list of str
+        ``[spec.json, run_folder]`` or ``[spec.json, run_folder, builtin.json]``: the run's resolved spec, the
+        folder its files are written to, and optionally the map of builtin FMUs (key as a JSON list) to their
+        built paths.
+
+    Returns
+    -------
+    int
+        0 (a failed run is written to its folder as an error status, not returned).
+    """
     from testbed.campaign.execute import execute_run
     from testbed.campaign.spec import RunSpec
 
