@@ -66,7 +66,7 @@ from testbed.models.base import PlantModel, Variable, piecewise_linear
 
 DATA_FILE = Path(__file__).with_name("data") / "transonic_missile_aero.json"
 
-__all__ = ["DATA_FILE", "MissileModel", "missile_tables"]
+__all__ = ["DATA_FILE", "MissileModel", "missile_aero", "missile_parameters", "missile_tables"]
 
 
 def missile_tables(alpha_fit_max_deg: float = 16.0, data_path: str | Path | None = None) -> dict:
@@ -146,6 +146,58 @@ def isa_density(h):
     return 1.225 * (1.0 - 0.0065 * h / 288.15) ** 4.2559
 
 
+def missile_parameters(t: dict, *, v_text: str, inertia_text: str, g_text: str) -> list[Variable]:
+    """The missile's parameters ``V, altitude, Lambda, m, Iyy, S, d, omega_a, zeta_a, g`` with their defaults.
+
+    Parameters
+    ----------
+    t : dict
+        The coefficient tables (:func:`missile_tables`): airframe and actuator data.
+    v_text, inertia_text, g_text : str
+        Descriptions of ``V``, ``Iyy`` and ``g`` (they differ between the pitch and the yaw-plane model).
+
+    Returns
+    -------
+    list of Variable
+        In the order the models split their parameter vector.
+    """
+    af, act = t["airframe"], t["actuator"]
+    return [
+        Variable("V", "m/s", t["V0"], v_text),
+        Variable("altitude", "m", 0.0, "altitude, sets density (ISA) and speed of sound (table)"),
+        Variable("Lambda", "", 1.0, "control effectiveness factor on delta (fault injection)"),
+        Variable("m", "kg", af["mass_kg"], "mass"),
+        Variable("Iyy", "kg.m2", af["Iyy_kgm2"], inertia_text),
+        Variable("S", "m2", af["S_m2"], "reference area"),
+        Variable("d", "m", af["diameter_m"], "reference length (diameter)"),
+        Variable("omega_a", "rad/s", act["omega_rad_s"], "actuator natural frequency"),
+        Variable("zeta_a", "", act["zeta"], "actuator damping ratio"),
+        Variable("g", "m/s2", 9.80665, g_text),
+    ]
+
+
+def missile_aero(t: dict, V, alt):
+    """Mach, dynamic pressure and the Mach-scheduled coefficients at airspeed ``V`` [m/s] and altitude ``alt`` [m].
+
+    Parameters
+    ----------
+    t : dict
+        The coefficient tables (:func:`missile_tables`).
+    V, alt : casadi.SX
+        Airspeed [m/s] and altitude [m].
+
+    Returns
+    -------
+    tuple of casadi.SX
+        ``(Mach, Q [Pa], CZ_alpha, CZ_delta, CM_alpha, CM_q, CM_delta)`` (coefficients per rad).
+    """
+    mach = V / piecewise_linear(alt, t["alt_m"], t["a_m_s"])
+    Q = 0.5 * isa_density(alt) * V**2
+    mt = t["mach"]
+    return (mach, Q, *(piecewise_linear(mach, mt, t[k]) for k in
+                       ("CZ_alpha", "CZ_delta", "CM_alpha", "CM_q", "CM_delta")))
+
+
 class MissileModel(PlantModel):
     """Short-period pitch dynamics of the transonic missile (with tail actuator by default).
 
@@ -183,30 +235,12 @@ class MissileModel(PlantModel):
                  data_path: str | Path | None = None) -> None:
         t = missile_tables(alpha_fit_max_deg, data_path)
         self.tables = t
-        af, act = t["airframe"], t["actuator"]
-        params = [
-            Variable("V", "m/s", t["V0"], "airspeed (constant in the short-period model)"),
-            Variable("altitude", "m", 0.0, "altitude, sets density (ISA) and speed of sound (table)"),
-            Variable("Lambda", "", 1.0, "control effectiveness factor on delta (fault injection)"),
-            Variable("m", "kg", af["mass_kg"], "mass"),
-            Variable("Iyy", "kg.m2", af["Iyy_kgm2"], "pitch moment of inertia"),
-            Variable("S", "m2", af["S_m2"], "reference area"),
-            Variable("d", "m", af["diameter_m"], "reference length (diameter)"),
-            Variable("omega_a", "rad/s", act["omega_rad_s"], "actuator natural frequency"),
-            Variable("zeta_a", "", act["zeta"], "actuator damping ratio"),
-            Variable("g", "m/s2", 9.80665, "gravitational acceleration (for nz)"),
-        ]
+        params = missile_parameters(t, v_text="airspeed (constant in the short-period model)",
+                                    inertia_text="pitch moment of inertia",
+                                    g_text="gravitational acceleration (for nz)")
         p = ca.SX.sym("p", len(params))
         V, alt, Lam, m, Iyy, S, dref, wa, za, g0 = ca.vertsplit(p)
-
-        mach = V / piecewise_linear(alt, t["alt_m"], t["a_m_s"])
-        Q = 0.5 * isa_density(alt) * V**2
-        mt = t["mach"]
-        CZa = piecewise_linear(mach, mt, t["CZ_alpha"])
-        CZd = piecewise_linear(mach, mt, t["CZ_delta"])
-        CMa = piecewise_linear(mach, mt, t["CM_alpha"])
-        CMq = piecewise_linear(mach, mt, t["CM_q"])
-        CMd = piecewise_linear(mach, mt, t["CM_delta"])
+        mach, Q, CZa, CZd, CMa, CMq, CMd = missile_aero(t, V, alt)
         self.aero_fun = ca.Function("missile_aero", [p], [CZa, CZd, CMa, CMq, CMd, Q, mach], ["p"],
                                     ["CZ_alpha", "CZ_delta", "CM_alpha", "CM_q", "CM_delta", "Q", "Mach"])
 

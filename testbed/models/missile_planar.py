@@ -33,8 +33,8 @@ import math
 
 import casadi as ca
 
-from testbed.models.base import PlantModel, Variable, piecewise_linear
-from testbed.models.missile import isa_density, missile_tables
+from testbed.models.base import PlantModel, Variable
+from testbed.models.missile import missile_aero, missile_parameters, missile_tables
 
 __all__ = ["MissilePlanarModel"]
 
@@ -51,29 +51,12 @@ class MissilePlanarModel(PlantModel):
 
     def __init__(self) -> None:
         t = missile_tables()
-        af, act = t["airframe"], t["actuator"]
-        params = [
-            Variable("V", "m/s", t["V0"], "airspeed (constant)"),
-            Variable("altitude", "m", 0.0, "altitude, sets density (ISA) and speed of sound (table)"),
-            Variable("Lambda", "", 1.0, "control effectiveness factor on delta (fault injection)"),
-            Variable("m", "kg", af["mass_kg"], "mass"),
-            Variable("Iyy", "kg.m2", af["Iyy_kgm2"], "yaw moment of inertia (= pitch, axisymmetric airframe)"),
-            Variable("S", "m2", af["S_m2"], "reference area"),
-            Variable("d", "m", af["diameter_m"], "reference length (diameter)"),
-            Variable("omega_a", "rad/s", act["omega_rad_s"], "actuator natural frequency"),
-            Variable("zeta_a", "", act["zeta"], "actuator damping ratio"),
-            Variable("g", "m/s2", 9.80665, "gravitational acceleration (not used in the planar model)"),
-        ]
+        params = missile_parameters(t, v_text="airspeed (constant)",
+                                    inertia_text="yaw moment of inertia (= pitch, axisymmetric airframe)",
+                                    g_text="gravitational acceleration (not used in the planar model)")
         p = ca.SX.sym("p", len(params))
         V, alt, Lam, m, Iyy, S, dref, wa, za, _g = ca.vertsplit(p)
-        mach = V / piecewise_linear(alt, t["alt_m"], t["a_m_s"])
-        Q = 0.5 * isa_density(alt) * V**2
-        mt = t["mach"]
-        CZa = piecewise_linear(mach, mt, t["CZ_alpha"])
-        CZd = piecewise_linear(mach, mt, t["CZ_delta"])
-        CMa = piecewise_linear(mach, mt, t["CM_alpha"])
-        CMq = piecewise_linear(mach, mt, t["CM_q"])
-        CMd = piecewise_linear(mach, mt, t["CM_delta"])
+        mach, Q, CZa, CZd, CMa, CMq, CMd = missile_aero(t, V, alt)
         x = ca.SX.sym("x", 7)
         px, py, chi, beta, r, delta, ddelta = ca.vertsplit(x)
         u = ca.SX.sym("u", 1)
