@@ -54,10 +54,10 @@ class RTAFilterBlock(PythonBlock):
         # the Python reference (the C engine attached below replaces its step)
         self.reference = RTAFilter(config, compiled=False)
         f = self.reference
-        ins = [Port(n, u) for n, u in zip(f.input_names, f.input_units)]
+        self.name, self.config = name, config
+        ins = self._input_ports([Port(n, u) for n, u in zip(f.input_names, f.input_units)])
         outs = [Port(n, u) for n, u in zip(f.output_names, f.output_units)]
         super().__init__(name, ins, outs, feedthrough=True, step_size=step_size)
-        self.config = config
         self._state = f.initial_state()
         self._next = self._state
         self.engine = attach_c_engine(self, self.c_form, compiled, f"RTA filter {name!r}")
@@ -70,6 +70,10 @@ class RTAFilterBlock(PythonBlock):
             return memo[2]
         self.outputs_at = outputs_once
         self._memo = memo
+
+    def _input_ports(self, ports: list) -> list:
+        """The input ports, in the filter's flat input order (a subclass may group them into vector ports)."""
+        return ports
 
     def c_form(self, *, step_size: float | None = None):
         """The filter's :class:`~testbed.native.cform.CForm` (:meth:`RTAFilter.c_form`).

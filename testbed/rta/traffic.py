@@ -64,7 +64,7 @@ from testbed.rta.engine import STATE_INPUTS, TRAFFIC_FIELDS
 from testbed.rta.terrain import map_constants
 
 __all__ = ["ENCOUNTERS", "CollisionFilterBlock", "SeparationMonitorBlock", "TrafficLinkBlock", "collision_blocks",
-           "encounter_ics", "group_traffic_ports", "lat_lon_of", "ring_draws", "ring_ics"]
+           "encounter_ics", "lat_lon_of", "ring_draws", "ring_ics", "traffic_ports"]
 
 FT = 0.3048
 KT = 1.6878098571  #: ft/s per knot
@@ -168,36 +168,40 @@ class TrafficLinkBlock(PythonBlock):
                                       for i in range(len(self.aircraft))]))
 
 
-def group_traffic_ports(block: PythonBlock, n_traffic: int) -> None:
-    """Regroup a block's scalar traffic inputs ``t<j>_<field>`` into one vector port ``t<j>`` per other aircraft.
+def traffic_ports(ports: Sequence, n_traffic: int, owner: str) -> list:
+    """Regroup the scalar traffic inputs ``t<j>_<field>`` at the end of ``ports`` into one vector port ``t<j>``
+    per other aircraft.
 
-    The flat input list (``block.u``) and its order are unchanged: only the ports that address it are.  The block
-    is changed in place.
+    The flat input order is unchanged (a vector port takes its elements' places): only the ports that address it
+    differ.
 
     Parameters
     ----------
-    block : PythonBlock
-        A block whose last ``n_traffic * len(TRAFFIC_FIELDS)`` inputs are ``t<j>_<field>``
+    ports : sequence of Port or (name, unit)
+        The block's inputs; the last ``n_traffic * len(TRAFFIC_FIELDS)`` must be ``t<j>_<field>``
         (:data:`~testbed.rta.engine.TRAFFIC_FIELDS`, in that order).
     n_traffic : int
         Number of other aircraft.
+    owner : str
+        The block's name (messages).
+
+    Returns
+    -------
+    list of Port
+        The inputs with the traffic fields grouped.
 
     Raises
     ------
     ConfigurationError
-        When the block's last inputs are not the traffic fields.
+        When the last inputs are not the traffic fields.
     """
+    ports = [p if isinstance(p, Port) else Port(*p) for p in ports]
     ntf = len(TRAFFIC_FIELDS)
-    k = len(block.inputs) - n_traffic * ntf
-    names = [p.name for p in block.inputs[k:]]
-    if names != [f"t{j + 1}_{f}" for j in range(n_traffic) for f in TRAFFIC_FIELDS]:
-        raise ConfigurationError(f"block {block.name!r}: its last inputs are not the traffic fields t<j>_<field>")
-    ports = list(block.inputs[:k]) + [Port(f"t{j + 1}", "", shape=(ntf,), description="traffic record of other "
-                                           f"aircraft {j + 1}: " + ", ".join(TRAFFIC_FIELDS))
-                                      for j in range(n_traffic)]
-    block.inputs = tuple(ports)
-    block._in_index = {p.name: i for i, p in enumerate(ports)}
-    block.input_offsets = tuple(sum(p.size for p in ports[:i]) for i in range(len(ports)))
+    k = len(ports) - n_traffic * ntf
+    if [p.name for p in ports[k:]] != [f"t{j + 1}_{f}" for j in range(n_traffic) for f in TRAFFIC_FIELDS]:
+        raise ConfigurationError(f"block {owner!r}: its last inputs are not the traffic fields t<j>_<field>")
+    return ports[:k] + [Port(f"t{j + 1}", "", shape=(ntf,), description="traffic record of other aircraft "
+                             f"{j + 1}: " + ", ".join(TRAFFIC_FIELDS)) for j in range(n_traffic)]
 
 
 class CollisionFilterBlock(RTAFilterBlock):
@@ -205,9 +209,8 @@ class CollisionFilterBlock(RTAFilterBlock):
     aircraft (the record of :class:`TrafficLinkBlock`, in :data:`~testbed.rta.engine.TRAFFIC_FIELDS` order); the
     same filter, the same C step, fewer connections."""
 
-    def __init__(self, name: str, config, *, compiled: bool | str = "auto", step_size: float | None = None) -> None:
-        super().__init__(name, config, compiled=compiled, step_size=step_size)
-        group_traffic_ports(self, config.n_traffic)
+    def _input_ports(self, ports: list) -> list:
+        return traffic_ports(ports, self.config.n_traffic, self.name)
 
 
 class SeparationMonitorBlock(PythonBlock):

@@ -32,12 +32,11 @@ class _PassThrough(PythonBlock):
     """An aircraft that ignores the others: the pilot's command to the output, and nothing else."""
 
     def __init__(self, name: str, input_names, input_units, n_traffic: int, step_size=None) -> None:
-        from testbed.rta.traffic import group_traffic_ports
+        from testbed.rta.traffic import traffic_ports
 
-        super().__init__(name, list(zip(input_names, input_units)),
+        super().__init__(name, traffic_ports(list(zip(input_names, input_units)), n_traffic, name),
                          [("n_cmd", ""), ("p_cmd", "rad/s"), ("status", ""), ("backup", "")], feedthrough=True,
                          step_size=step_size)
-        group_traffic_ports(self, n_traffic)
         self._i = (input_names.index("n_cmd_nom"), input_names.index("p_cmd_nom"))
 
     def output_dependencies(self) -> dict[int, tuple[int, ...]]:
