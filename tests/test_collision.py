@@ -75,6 +75,45 @@ def test_c_step_equals_python_reference_ttc_and_intents():
     assert active > 0 and intents == {-1.0, 0.0, 1.0, 2.0}
 
 
+def test_held_predictions_and_turn_model_c_equals_python():
+    """predict_every = 4 with the constant-turn-rate traffic model: C and Python agree to the last bit, the
+    clearances change only on prediction steps, while the command still moves at every step."""
+    rng = np.random.default_rng(9)
+    cfg = RTAConfig(TURNS, n_traffic=2, radius_ft=500.0, cooperative=False, traffic_model="turn", horizon=8.0,
+                    dt=0.25, subsamples=2, h_on=1500.0, h_full=750.0, predict_every=4)
+    f = RTAFilter(cfg, compiled=True)
+    assert f.engine == "c", f.engine_reason
+    state, hs, cmds = f.initial_state(), [], []
+    for k in range(40):
+        own = _state(0.0, 0.0, 10000.0, 450.0, 0.0)
+        u = own + [1.0 + 0.3 * math.sin(0.3 * k), 0.0]
+        for j in range(2):
+            v = _state(7000.0 - 120.0 * k, (-1) ** j * 800.0, 10000.0, 450.0, 180.0)
+            v[6], v[7] = math.radians(30.0 + rng.uniform(-5, 5)), 1.15  # banked: turning intruders
+            u += v + [0.05, -1.0]
+        ref, state = f.python_step(u, state)
+        out = f.step(u)
+        assert out[:-1] == ref[:-1]
+        hs.append(ref[f.idx["h_right"]])
+        cmds.append(ref[f.idx["n_cmd"]])
+    for k in range(40):
+        if k % 4:
+            assert hs[k] == hs[k - 1], k  # held between predictions
+    assert len(set(hs[::4])) > 5 and len(set(cmds)) > 20  # predictions move, the command moves every step
+    # the turn model predicts a different path from straight on for a banked intruder
+    straight = RTAFilter(RTAConfig(TURNS, n_traffic=2, radius_ft=500.0, cooperative=False, horizon=8.0, dt=0.25,
+                                   subsamples=2), compiled=False)
+    turn = RTAFilter(RTAConfig(TURNS, n_traffic=2, radius_ft=500.0, cooperative=False, traffic_model="turn",
+                               horizon=8.0, dt=0.25, subsamples=2), compiled=False)
+    a = straight.python_step(u, straight.initial_state())[0]
+    b = turn.python_step(u, turn.initial_state())[0]
+    assert a[straight.idx["h_right"]] != b[turn.idx["h_right"]]
+    with pytest.raises(ConfigurationError, match="predict_every"):
+        RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, predict_every=0)
+    with pytest.raises(ConfigurationError, match="traffic_model"):
+        RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, traffic_model="curved")
+
+
 def test_bad_traffic_configurations_are_refused():
     with pytest.raises(ConfigurationError, match="barrier"):
         RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, barrier="ttc")  # no ttc_s
@@ -195,19 +234,26 @@ def test_campaign_file_is_what_the_generators_give():
 
 def test_ring_campaign_file_is_what_the_generators_give():
     cfg = tomllib.loads(RING.read_text())
-    names = ["a1", "a2", "a3", "a4"]
-    blocks, conns = collision_blocks(names, filter_fields={"ttc_s": 0.5})
+    names = [f"a{i + 1}" for i in range(8)]
+    blocks, conns = collision_blocks(names, protocol="roundabout")
     assert cfg["connections"] == conns
-    assert {k: {f: v for f, v in b.items() if f != "ic"} for k, b in cfg["blocks"].items()} == {
+    assert {k: {f: v for f, v in b.items() if f not in ("ic", "heading_deg")} for k, b in cfg["blocks"].items()} == {
         k: {f: v for f, v in b.items() if f != "ic"} for k, b in blocks.items()}
-    # the right-of-way protocol: a<i> relies on those ranked after it, yields to those before
-    assert [cfg["blocks"][f"ca_{a}"]["cooperative"] for a in names] == [
-        [True, True, True], [False, True, True], [False, False, True], [False, False, False]]
-    z, draws = cfg["sweep"]["zip"], ring_draws(names, 6, 4)
+    # the roundabout: one escape (a right turn) and every other aircraft predicted straight on, in every filter
+    for a in names:
+        ca = cfg["blocks"][f"ca_{a}"]
+        assert ca["cooperative"] is False and [b["bank_deg"] for b in ca["backups"]] == [60.0]
+    z, draws = cfg["sweep"]["zip"], ring_draws(names, 16, 4)
     for a in names:
         for f in ("ic/vt-kts", "ic/lat-geod-deg", "ic/long-gc-deg", "ic/h-sl-ft", "ic/psi-true-deg"):
             assert z[f"{a}.ic.{f}"] == [d[a][f] for d in draws], (a, f)
         assert z[f"pilot_{a}.heading_deg"] == [d[a]["ic/psi-true-deg"] for d in draws]
+    assert {c["filter"] for c in cfg["criteria"] if c["kind"] == "filter_health"} == {f"ca_{a}" for a in names}
+
+
+def test_unknown_collision_protocol_is_refused():
+    with pytest.raises(ConfigurationError, match="roundabout"):
+        collision_blocks(["a1", "a2"], protocol="tcas")
 
 
 # -- 6. shortened campaign ----------------------------------------------------------------------------------------

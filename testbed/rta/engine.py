@@ -20,7 +20,8 @@ and in the generated C, ``csrc/tb_rta.c``):
    broadcasts as its intent, ``t<j>_intent``, the index of the backup its own
    filter flies, or straight on while its filter is inactive (intent -1); a
    non-cooperative one always straight on; both from its state extrapolated
-   over the age of the data), or with ``barrier = "ttc"`` the time-to-collision form
+   over the age of the data; with ``traffic_model = "turn"`` "straight on"
+   is replaced by the present turn rate held, a circular arc), or with ``barrier = "ttc"`` the time-to-collision form
    ``|r_j| - D - T_c max(0, -r_j . r_j' / |r_j|)`` (the time the closing speed
    needs to eat the separation kept at least ``T_c``; the relative velocity is
    that of the predicted segment, so at the present state the term is the
@@ -92,7 +93,6 @@ TRAFFIC_FIELDS = tuple(s for s, _, _ in STATE_INPUTS) + ("age", "intent")
 _TRAFFIC_UNITS = tuple(u for _, u, _ in STATE_INPUTS) + ("s", "")
 _NTF = len(TRAFFIC_FIELDS)
 #: internal state slots of the step (after inputs, outputs and parameters in the C buffer)
-_STATE = ("c_n", "v_n", "c_p", "v_p", "lock", "status", "episodes", "un_prev", "up_prev", "has_prev")
 
 
 @dataclass(frozen=True)
@@ -132,6 +132,12 @@ class RTAConfig:
         Predict the others flying the backup of their intent, straight on without one (True), or always straight
         on (False); one flag for all, or one per other aircraft (a right-of-way protocol:
         :mod:`testbed.rta.traffic`).
+    traffic_model : {"straight", "turn"}
+        How another aircraft without an intent is predicted over the horizon: at constant velocity
+        (``"straight"``), or at its present turn rate ``g n_z sin(phi) / (V cos(gamma))`` and climb angle held
+        (``"turn"``: the constant-turn-rate intruder model; a circular arc, exact at the nodes).  The turn model
+        is what a roundabout needs, where every aircraft of a converging encounter turns the same way
+        (:mod:`testbed.rta.traffic`); it predicts a turning intruder that rolls out too far round its circle.
     barrier : {"distance", "ttc"}
         Separation term: the distance ``|r| - D``, or the time-to-collision form (module docstring).
     ttc_s : float
@@ -140,6 +146,13 @@ class RTAConfig:
         Blending ramp [ft]: the filter acts below ``h_on`` and applies the escape alone below ``h_full``.
     switch_margin : float
         Extra predicted clearance [ft] for which an active filter changes its backup.
+    predict_every : int
+        Predict every ``predict_every``-th step (>= 1) and hold the backups' clearances in between: the blending,
+        the backup's command from the present state, the shaper and the hand-back still run at every step.
+        With a traffic data link that delivers every ``period`` s, ``predict_every = period / step`` predicts
+        once per delivery (the traffic picture changes no more often); the cost is a clearance up to
+        ``predict_every - 1`` steps old, which the blending margins must absorb (the separation closes by up to
+        the closing speed times that age).
     terminal_weight : float
         Weight ``w`` of the margin where a prediction ends in the choice of the backup: the one with the largest
         ``h_b + w h_end`` is chosen (0: by ``h_b`` alone).  ``h_b`` is a minimum over the prediction, so it never
@@ -174,11 +187,13 @@ class RTAConfig:
     n_traffic: int = 0
     radius_ft: float = 0.0
     cooperative: bool | tuple[bool, ...] = True
+    traffic_model: str = "straight"
     barrier: str = "distance"
     ttc_s: float = 0.0
     h_on: float = 150.0
     h_full: float = 30.0
     switch_margin: float = 100.0
+    predict_every: int = 1
     terminal_weight: float = 0.0
     kappa: float = 0.02
     step: float = 1.0 / 120.0
@@ -208,6 +223,9 @@ class RTAConfig:
             raise ConfigurationError(f"RTA filter {self.name!r}: cooperative has {len(coop)} flags for "
                                      f"{self.n_traffic} other aircraft")
         object.__setattr__(self, "cooperative", coop)
+        if self.traffic_model not in ("straight", "turn"):
+            raise ConfigurationError(f"RTA filter {self.name!r}: traffic_model must be 'straight' or 'turn', got "
+                                     f"{self.traffic_model!r}")
         if self.barrier not in ("distance", "ttc") or (self.barrier == "ttc") != (self.ttc_s > 0):
             raise ConfigurationError(f"RTA filter {self.name!r}: barrier must be 'distance' (ttc_s = 0) or 'ttc' "
                                      f"(ttc_s > 0), got {self.barrier!r} with ttc_s = {self.ttc_s}")
@@ -216,6 +234,9 @@ class RTAConfig:
                                      f"does not contain the real one), got {self.orbit_radius_factor}")
         if not self.h_on > self.h_full:
             raise ConfigurationError(f"RTA filter {self.name!r}: h_on {self.h_on} must exceed h_full {self.h_full}")
+        if not (isinstance(self.predict_every, int) and self.predict_every >= 1):
+            raise ConfigurationError(f"RTA filter {self.name!r}: predict_every must be an integer >= 1, got "
+                                     f"{self.predict_every!r}")
         if not (self.step > 0 and self.kappa > 0 and self.switch_margin >= 0):
             raise ConfigurationError(f"RTA filter {self.name!r}: step and kappa must be positive, switch_margin "
                                      ">= 0")
@@ -340,16 +361,17 @@ class RTAFilter:
             self.engine_reason = "compiled=False"
 
     # -- Python reference ---------------------------------------------------------------------------
-    @staticmethod
-    def initial_state() -> list[float]:
+    def initial_state(self) -> list[float]:
         """The filter's state before its first step: inactive, no backup locked, no previous pilot command.
 
         Returns
         -------
         list of float
-            ``(c_n, v_n, c_p, v_p, lock, status, episodes, un_prev, up_prev, has_prev)``, 10 values.
+            ``(c_n, v_n, c_p, v_p, lock, status, episodes, un_prev, up_prev, has_prev, phase)`` (``phase``: steps
+            since the last prediction), then the held ``h_b``, ``t_crit`` and scores per backup:
+            ``11 + 3 NB`` values.
         """
-        return [0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        return [0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0] + [0.0] * (3 * len(self.cfg.backups))
 
     def _state_of(self, u: Sequence[float], off: int) -> list[float]:
         lat0, lon0, kn, ke = self._map
@@ -360,6 +382,7 @@ class RTAFilter:
     def _traffic_paths(self, u: Sequence[float]) -> list[list[tuple[float, float, float]]]:
         cfg, m, sh = self.cfg, self.cfg.model, self.cfg.shaper
         n = cfg.n_steps
+        turn = cfg.traffic_model == "turn"
         paths = []
         for j in range(cfg.n_traffic):
             off = 11 + _NTF * j
@@ -387,10 +410,20 @@ class RTAFilter:
                     path.append((x[0], x[1], x[2]))
             else:
                 cg = math.cos(x[4])
-                vn, ve, vh = FT * x[3] * cg * math.cos(x[5]), FT * x[3] * cg * math.sin(x[5]), x[3] * math.sin(x[4])
-                for k in range(1, n + 1):
-                    t = k * cfg.dt
-                    path.append((x[0] + vn * t, x[1] + ve * t, x[2] + vh * t))
+                vh = x[3] * math.sin(x[4])
+                w = G_FT / x[3] * x[7] * math.sin(x[6]) / max(cg, 0.1) if turn else 0.0
+                if abs(w) > 1e-6:
+                    # the present turn rate held: a circular arc of radius V cos(gamma) / w
+                    r, c0, s0 = FT * x[3] * cg / w, math.cos(x[5]), math.sin(x[5])
+                    for k in range(1, n + 1):
+                        t = k * cfg.dt
+                        path.append((x[0] + r * (math.sin(x[5] + w * t) - s0),
+                                     x[1] - r * (math.cos(x[5] + w * t) - c0), x[2] + vh * t))
+                else:
+                    vn, ve = FT * x[3] * cg * math.cos(x[5]), FT * x[3] * cg * math.sin(x[5])
+                    for k in range(1, n + 1):
+                        t = k * cfg.dt
+                        path.append((x[0] + vn * t, x[1] + ve * t, x[2] + vh * t))
             paths.append(path)
         return paths
 
@@ -454,7 +487,8 @@ class RTAFilter:
         """
         t0 = time.perf_counter()
         cfg, m, sh = self.cfg, self.cfg.model, self.cfg.shaper
-        c_n, v_n, c_p, v_p, lock, st_prev, episodes, un_prev, up_prev, has_prev = state
+        c_n, v_n, c_p, v_p, lock, st_prev, episodes, un_prev, up_prev, has_prev, phase = state[:11]
+        nb = len(cfg.backups)
         x0 = self._state_of(u, 0)
         un, up = float(u[9]), float(u[10])
         rate_n = (un - un_prev) / cfg.step if has_prev else 0.0
@@ -463,12 +497,15 @@ class RTAFilter:
             # passing the pilot's command through: the command being applied is the pilot's, moving at his rate
             c_n, v_n, c_p, v_p = un, rate_n, up, rate_p
         paths = self._traffic_paths(u) if cfg.n_traffic else []
-        hb, tb, jb = [], [], []
-        for b in range(len(cfg.backups)):
-            h, t, he = self._predict(x0, [c_n, v_n, c_p, v_p], b, paths)
-            hb.append(h)
-            tb.append(t)
-            jb.append(h + cfg.terminal_weight * he)
+        if phase == 0.0:
+            hb, tb, jb = [], [], []
+            for b in range(nb):
+                h, t, he = self._predict(x0, [c_n, v_n, c_p, v_p], b, paths)
+                hb.append(h)
+                tb.append(t)
+                jb.append(h + cfg.terminal_weight * he)
+        else:  # between predictions: the clearances of the last one
+            hb, tb, jb = list(state[11:11 + nb]), list(state[11 + nb:11 + 2 * nb]), list(state[11 + 2 * nb:])
         best = max(range(len(jb)), key=lambda i: (jb[i], -i))
         if st_prev != 0.0 and lock >= 0:
             b = int(lock)
@@ -498,7 +535,8 @@ class RTAFilter:
         margin = self._terms.value(x0[0], x0[1], x0[2], [p[0] for p in paths])
         out = [yn, yp, un, up, float(status), 3.0 if status == 2 else 0.0, hb[b], lam, float(b)] + hb
         out += [margin, tb[b], episodes, clip, time.perf_counter() - t0]
-        new = [c_n, v_n, c_p, v_p, float(b) if status != 0 else -1.0, float(status), episodes, un, up, 1.0]
+        new = [c_n, v_n, c_p, v_p, float(b) if status != 0 else -1.0, float(status), episodes, un, up, 1.0,
+               float((int(phase) + 1) % cfg.predict_every)] + hb + tb + jb
         return out, new
 
     # -- C ------------------------------------------------------------------------------------------
@@ -509,9 +547,10 @@ class RTAFilter:
         cfg, m, sh = self.cfg, self.cfg.model, self.cfg.shaper
         lat0, lon0, kn, ke = self._map
         d = {"NB": len(cfg.backups), "NT": cfg.n_traffic, "N": cfg.n_steps, "SUB": cfg.subsamples, "NIN": self.n_in,
+             "EVERY": cfg.predict_every,
              "NOUT": self.n_out,
              "TERRAIN": int(cfg.terrain is not None), "FENCE": int(cfg.fence is not None), "ORBIT": int(cfg.orbit),
-             "NTF": _NTF, "TTC": int(cfg.barrier == "ttc")}
+             "NTF": _NTF, "TTC": int(cfg.barrier == "ttc"), "TURN": int(cfg.traffic_model == "turn")}
         f = {"DT": cfg.dt, "STEP": cfg.step, "FLOOR": cfg.floor_ft, "RADIUS": cfg.radius_ft, "TTCS": cfg.ttc_s,
              "HON": cfg.h_on, "HFULL": cfg.h_full, "RFAC": cfg.orbit_radius_factor, "SWITCH": cfg.switch_margin,
              "EPS": cfg.terminal_weight, "KAPPA": cfg.kappa, "SNAPN": cfg.snap[0], "SNAPP": cfg.snap[1],
@@ -581,7 +620,7 @@ class RTAFilter:
                                                                       if n.startswith("h_") else n),
                                      bounds=bounds.get(n), type="Int32" if n in ("status", "policy", "backup")
                                      else "Float64"))
-        n_io = ni + no + len(_STATE) * 2 + 1
+        n_io = ni + no + len(self.initial_state()) * 2 + 1
         return CForm(name=cfg.name, kind=f"run-time assurance filter {cfg.name!r}: {len(cfg.backups)} backups "
                                          f"({', '.join(b.name for b in cfg.backups)}), horizon {cfg.horizon:g} s",
                      engine="C: RK4 escape predictions on a point-mass model, terrain grid / geofence / traffic "

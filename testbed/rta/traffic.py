@@ -40,6 +40,18 @@ the other's escape to straight on drops the predicted margin by 1000 ft in
 one step); two that each predicted the other straight on could choose the
 same vertical escape (measured: both climbing, 211 ft at the closest point).
 
+The roundabout (``protocol = "roundabout"`` of :func:`collision_blocks`, :data:`ROUNDABOUT`): the rules of the
+air instead of a ranking.  Every filter has one escape, a level turn to the right, and predicts every other
+aircraft straight on (no intent is used); so when many aircraft converge at once, every one that has to act turns
+the same way, and the converging tracks become a circulation round the point of conflict (as two aircraft meeting
+head-on both alter heading to the right).  The pairwise right-of-way protocol cannot do this: with eight aircraft
+converging at once an aircraft's three escapes (either turn, a climb) all lead into some third aircraft's path
+(measured on the draws of ``campaigns/f16_collision_ring.toml``: infeasible steps in every draw, 2 of 4 below the
+radius, 444 and 473 ft).  Acting from a predicted margin of 1500 ft (escape alone under 750 ft) is what keeps the
+straight-on predictions of aircraft that are already turning feasible: with 500 / 250 ft, 4 of 8 draws had
+infeasible steps (5-131 per run, a filter whose right turn ran into the straight-on extrapolation of its turning
+neighbours), with 1000 / 500 ft one of 8.
+
 Assumptions: the design model predicts each aircraft well enough for the
 blending margins (``h_full``); a cooperative aircraft flies the backup it
 broadcasts (all filters share the backup table) and flies straight on until
@@ -63,8 +75,8 @@ from testbed.rta.blocks import RTAFilterBlock
 from testbed.rta.engine import STATE_INPUTS, TRAFFIC_FIELDS
 from testbed.rta.terrain import map_constants
 
-__all__ = ["ENCOUNTERS", "CollisionFilterBlock", "SeparationMonitorBlock", "TrafficLinkBlock", "collision_blocks",
-           "encounter_ics", "lat_lon_of", "ring_draws", "ring_ics", "traffic_ports"]
+__all__ = ["ENCOUNTERS", "ROUNDABOUT", "CollisionFilterBlock", "SeparationMonitorBlock", "TrafficLinkBlock",
+           "collision_blocks", "encounter_ics", "lat_lon_of", "ring_draws", "ring_ics", "traffic_ports"]
 
 FT = 0.3048
 KT = 1.6878098571  #: ft/s per knot
@@ -359,14 +371,22 @@ _PROPS = [(f, p) for f, _, p in STATE_INPUTS]
 _JSBSIM_OUTPUTS = [p for _, p in _PROPS] + ["velocities/vc-kts"]
 
 
+#: the filter fields of the roundabout protocol (module docstring): one escape, a level turn to the right, every
+#: other aircraft predicted straight on, the escape blended in from 1500 ft of predicted margin and alone under 750 ft
+ROUNDABOUT = {"cooperative": False, "h_on": 1500.0, "h_full": 750.0,
+              "backups": [{"name": "right", "bank_deg": 60.0, "n_pull": 3.0, "hold_altitude": True}]}
+
+
 def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: float = 0.1,
-                     filter_fields: dict | None = None, pilot_fields: dict | None = None) -> tuple[dict, list[str]]:
+                     filter_fields: dict | None = None, pilot_fields: dict | None = None,
+                     protocol: str = "right_of_way") -> tuple[dict, list[str]]:
     """The blocks and connections of a diagram of F-16s that avoid each other.
 
     Per aircraft ``a`` (``names``): the JSBSim F-16 ``a`` (trimmed, flown through the inner loops), its pilot
     ``pilot_<a>`` (kind ``guided_pilot``: the heading and altitude of the start), its filter ``ca_<a>`` (kind
     ``rta_collision`` with the others as traffic, in the order of ``names``, and the right-of-way protocol of the
-    module docstring by that order), its inner loops ``loops_<a>``; and
+    module docstring by that order, or the roundabout protocol, :data:`ROUNDABOUT`), its inner loops ``loops_<a>``;
+    and
     one ``link`` (kind ``traffic_link``) and one ``sep`` (kind ``separation_monitor``).  ICs are left to the
     caller (``blocks[a]["ic"]``).
 
@@ -382,12 +402,16 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
         More fields of every filter's table (kind ``rta_collision``), e.g. its backups or radius.
     pilot_fields : dict, optional
         More fields of every pilot's table (kind ``guided_pilot``).
+    protocol : {"right_of_way", "roundabout"}
+        How the filters coordinate (module docstring); ``filter_fields`` override the protocol's fields.
 
     Returns
     -------
     (dict, list of str)
         ``[blocks]`` tables and the connection strings of a campaign file.
     """
+    if protocol not in ("right_of_way", "roundabout"):
+        raise ConfigurationError(f"collision protocol must be 'right_of_way' or 'roundabout', got {protocol!r}")
     names = list(names)
     blocks: dict = {}
     conns: list[str] = []
@@ -401,8 +425,8 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
         blocks[f"pilot_{a}"] = {"kind": "guided_pilot", **(pilot_fields or {})}
         # right of way by order: the aircraft yields to those before it (predicts them straight on, escapes
         # alone) and relies on the broadcast escapes of those after it
-        blocks[f"ca_{a}"] = {"kind": "rta_collision", "n_traffic": n - 1,
-                             "cooperative": [names.index(o) > i for o in others], **(filter_fields or {})}
+        rules = {"cooperative": [names.index(o) > i for o in others]} if protocol == "right_of_way" else ROUNDABOUT
+        blocks[f"ca_{a}"] = {"kind": "rta_collision", "n_traffic": n - 1, **rules, **(filter_fields or {})}
         blocks[f"loops_{a}"] = {"kind": "f16_inner_loop", "k_ff": 0.318, "k_r": 0.3}
         for f, p in _PROPS:
             conns += [f"{a}.{p} -> pilot_{a}.{f}", f"{a}.{p} -> ca_{a}.{f}", f"{a}.{p} -> link.{a}_{f}"]

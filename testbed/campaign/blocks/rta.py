@@ -109,6 +109,10 @@ class _RTACommon(BlockConfigBase):
                                                           "alone; > 0: next to a limit the escape that moves away "
                                                           "wins, testbed.rta.engine).")
     dt_pred: float = Field(0.2, gt=0, description="RK4 step of the predictions [s].")
+    predict_every: int = Field(1, ge=1, description="Predict every n-th step and hold the clearances in between "
+                                                    "(the blending, the escape's command and the hand-back still "
+                                                    "run every step; with a traffic link, its period over the "
+                                                    "step predicts once per delivery).")
     subsamples: int = Field(4, ge=1, description="Margin samples per prediction step (positions interpolated).")
     horizon: float = Field(14.0, gt=0, description="Prediction horizon [s].")
     n_rate: float = Field(5.0, gt=0, description="Largest load-factor command rate of the filter [g/s].")
@@ -145,6 +149,7 @@ class _RTACommon(BlockConfigBase):
                     shaper=Shaper(n_rate=self.n_rate, p_rate=self.p_rate), dt=self.dt_pred,
                     subsamples=self.subsamples, horizon=self.horizon,
                     h_on=self.h_on, h_full=self.h_full, switch_margin=self.switch_margin,
+                    predict_every=self.predict_every,
                     terminal_weight=self.terminal_weight, step=self._step(ctx),
                     name=name)
 

@@ -59,6 +59,9 @@ class RTACollisionConfig(_RTACommon):
                                                            "right-of-way protocol: an aircraft relies on the intents "
                                                            "of those that yield to it, and predicts straight on "
                                                            "those it yields to.")
+    traffic_model: Literal["straight", "turn"] = Field("straight", description="Prediction of another aircraft "
+                                                       "without an intent: constant velocity ('straight') or its "
+                                                       "present turn rate held ('turn', a circular arc).")
     barrier: Literal["distance", "ttc"] = Field("distance", description="Separation barrier: 'distance' "
                                                 "(|r| - D) or 'ttc' (|r| - D - ttc_s * closing speed).")
     ttc_s: float = Field(2.0, gt=0, description="Time to collision kept by the 'ttc' barrier [s].")
@@ -89,7 +92,7 @@ class RTACollisionConfig(_RTACommon):
 
         return RTAConfig(tuple(b.backup() for b in self.backups), n_traffic=self.n_traffic,
                          radius_ft=self.radius_ft, cooperative=self.cooperative if isinstance(self.cooperative, bool)
-                         else tuple(self.cooperative), barrier=self.barrier,
+                         else tuple(self.cooperative), traffic_model=self.traffic_model, barrier=self.barrier,
                          ttc_s=self.ttc_s if self.barrier == "ttc" else 0.0, **self._common(name, ctx))
 
     def build(self, name: str, ctx: BuildContext):

@@ -10,7 +10,8 @@
  * Inputs: lat, lon, h, V, gamma, chi, phi, nz, p, n_cmd_nom, p_cmd_nom, then per other aircraft
  * lat, lon, h, V, gamma, chi, phi, nz, p, age, intent (TBR_NTF numbers).  State: c_n, v_n, c_p, v_p (the shaped command and its rate),
  * lock, status, episodes,
- * un_prev, up_prev, has_prev.  tbx_eval computes the outputs and the next state; tbx_advance commits it.
+ * un_prev, up_prev, has_prev, phase (steps since the last prediction), then the held hb, tb, jb (TBR_NB each:
+ * predictions run every TBR_EVERY-th step).  tbx_eval computes the outputs and the next state; tbx_advance commits it.
  */
 #include <math.h>
 #include <string.h>
@@ -18,7 +19,7 @@
 
 #define TBR_NX 8
 #define TBR_NBF 11
-#define TBR_NST 10
+#define TBR_NST (11 + 3 * TBR_NB)
 #define TBR_G 32.174
 #define TBR_FT 0.3048
 #define TBR_PI 3.14159265358979323846
@@ -248,10 +249,26 @@ static void tbr_traffic(const double* io) {
             }
         } else {
             double cg = cos(x[4]);
-            double vn = TBR_FT * x[3] * cg * cos(x[5]), ve = TBR_FT * x[3] * cg * sin(x[5]), vh = x[3] * sin(x[4]);
-            for (k = 1; k <= TBR_N; ++k) {
-                double t = k * TBR_DT;
-                tbr_path[j][k][0] = x[0] + vn * t; tbr_path[j][k][1] = x[1] + ve * t; tbr_path[j][k][2] = x[2] + vh * t;
+            double vh = x[3] * sin(x[4]);
+#if TBR_TURN
+            double w = TBR_G / x[3] * x[7] * sin(x[6]) / (cg > 0.1 ? cg : 0.1);
+#else
+            double w = 0.0;
+#endif
+            if (fabs(w) > 1e-6) {
+                double r = TBR_FT * x[3] * cg / w, c0 = cos(x[5]), s0 = sin(x[5]);
+                for (k = 1; k <= TBR_N; ++k) {
+                    double t = k * TBR_DT;
+                    tbr_path[j][k][0] = x[0] + r * (sin(x[5] + w * t) - s0);
+                    tbr_path[j][k][1] = x[1] - r * (cos(x[5] + w * t) - c0);
+                    tbr_path[j][k][2] = x[2] + vh * t;
+                }
+            } else {
+                double vn = TBR_FT * x[3] * cg * cos(x[5]), ve = TBR_FT * x[3] * cg * sin(x[5]);
+                for (k = 1; k <= TBR_N; ++k) {
+                    double t = k * TBR_DT;
+                    tbr_path[j][k][0] = x[0] + vn * t; tbr_path[j][k][1] = x[1] + ve * t; tbr_path[j][k][2] = x[2] + vh * t;
+                }
             }
         }
     }
@@ -318,9 +335,15 @@ static void tbr_step(double* io) {
 #if TBR_NT > 0
     tbr_traffic(io);
 #endif
-    for (i = 0; i < TBR_NB; ++i) {
-        tbr_predict(x0, s0, i, hb + i, tb + i, he + i);
-        jb[i] = hb[i] + TBR_EPS * he[i];
+    if (st[10] == 0.0) {
+        for (i = 0; i < TBR_NB; ++i) {
+            tbr_predict(x0, s0, i, hb + i, tb + i, he + i);
+            jb[i] = hb[i] + TBR_EPS * he[i];
+        }
+    } else { /* between predictions: the clearances of the last one */
+        for (i = 0; i < TBR_NB; ++i) {
+            hb[i] = st[11 + i]; tb[i] = st[11 + TBR_NB + i]; jb[i] = st[11 + 2 * TBR_NB + i];
+        }
     }
     best = 0;
     for (i = 1; i < TBR_NB; ++i) if (jb[i] > jb[best]) best = i;
@@ -360,6 +383,10 @@ static void tbr_step(double* io) {
     out[12 + TBR_NB] = clip;
     nx[0] = c_n; nx[1] = v_n; nx[2] = c_p; nx[3] = v_p; nx[4] = status != 0 ? (double)b : -1.0;
     nx[5] = (double)status; nx[6] = episodes; nx[7] = un; nx[8] = up; nx[9] = 1.0;
+    nx[10] = (double)(((int)st[10] + 1) % TBR_EVERY);
+    for (i = 0; i < TBR_NB; ++i) {
+        nx[11 + i] = hb[i]; nx[11 + TBR_NB + i] = tb[i]; nx[11 + 2 * TBR_NB + i] = jb[i];
+    }
     out[13 + TBR_NB] = tbr_now() - t0;
 }
 
