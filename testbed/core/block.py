@@ -415,6 +415,18 @@ class PythonBlock(Block):
             def set_all(values: Sequence[float]) -> None:
                 u[:] = values
             return set_all
+        if len(pos) == 1:
+            i0 = pos[0]
+
+            def set_one(values: Sequence[float]) -> None:
+                u[i0] = values[0]
+            return set_one
+        if pos == list(range(pos[0], pos[0] + len(pos))):
+            a, b = pos[0], pos[0] + len(pos)
+
+            def set_run(values: Sequence[float]) -> None:
+                u[a:b] = values
+            return set_run
 
         def set_some(values: Sequence[float]) -> None:
             for i, v in zip(pos, values):

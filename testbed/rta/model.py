@@ -397,10 +397,19 @@ def shaper_step(d: float, v: float, target: float, rate: float, sh: Shaper, h: f
     d, v : float
         Command and rate after ``h``.
     """
-    def f(c, w):
-        return w, sh.k_v * (_sat(sh.k_c * (target - c), -rate, rate) - w)
-    a1, b1 = f(d, v)
-    a2, b2 = f(d + 0.5 * h * a1, v + 0.5 * h * b1)
-    a3, b3 = f(d + 0.5 * h * a2, v + 0.5 * h * b2)
-    a4, b4 = f(d + h * a3, v + h * b3)
+    # written out (no inner function, no calls): every pilot and filter block runs it at every step; the same
+    # operations in the same order as tbr_shape in C, so both stay identical to the last bit
+    kc, kv, lo = sh.k_c, sh.k_v, -rate
+    a1 = v
+    e = kc * (target - d)
+    b1 = kv * ((lo if e < lo else (rate if e > rate else e)) - a1)
+    a2 = v + 0.5 * h * b1
+    e = kc * (target - (d + 0.5 * h * a1))
+    b2 = kv * ((lo if e < lo else (rate if e > rate else e)) - a2)
+    a3 = v + 0.5 * h * b2
+    e = kc * (target - (d + 0.5 * h * a2))
+    b3 = kv * ((lo if e < lo else (rate if e > rate else e)) - a3)
+    a4 = v + h * b3
+    e = kc * (target - (d + h * a3))
+    b4 = kv * ((lo if e < lo else (rate if e > rate else e)) - a4)
     return d + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4), v + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
