@@ -27,6 +27,7 @@ FMU state is a copy of it (and of the time).
 from __future__ import annotations
 
 import ctypes
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -407,14 +408,17 @@ def attach_c_engine(block, form_fn, compiled, owner: str) -> EngineInfo:
     if [v.offset for v in form.outputs] != list(range(o, o + nout)):
         raise ExportError(f"{owner}: the C form's outputs are not contiguous")
     ev, adv = eng.evaluator(io), eng.advancer(io)
+    # struct packs a list of floats into the buffer about twice as fast as a ctypes slice assignment
+    pack, unpack = struct.Struct(f"={nin}d").pack_into, struct.Struct(f"={nout}d").unpack_from
+    o_bytes = o * ctypes.sizeof(ctypes.c_double)
 
     def outputs_at(t, u):
-        io[0:nin] = u
+        pack(io, 0, *u)
         ev()
-        return io[o:o + nout]
+        return unpack(io, o_bytes)
 
     def update(t, h, u):
-        io[0:nin] = u
+        pack(io, 0, *u)
         adv(h)
 
     block.outputs_at, block.update = outputs_at, update

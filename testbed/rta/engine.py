@@ -379,7 +379,9 @@ class RTAFilter:
         x[3] = max(x[3], 100.0)
         return x
 
-    def _traffic_paths(self, u: Sequence[float]) -> list[list[tuple[float, float, float]]]:
+    def _traffic_paths(self, u: Sequence[float], full: bool = True) -> list[list[tuple[float, float, float]]]:
+        """Every other aircraft's predicted path, or (``full = False``, between predictions) its present position
+        alone."""
         cfg, m, sh = self.cfg, self.cfg.model, self.cfg.shaper
         n = cfg.n_steps
         turn = cfg.traffic_model == "turn"
@@ -400,6 +402,9 @@ class RTAFilter:
                     x[2] += hh * x[3] * math.sin(x[4])
                     x[5] += hh * chid
             path = [(x[0], x[1], x[2])]
+            if not full:
+                paths.append(path)
+                continue
             intent = int(u[off + 10]) if cfg.cooperative[j] and 0.0 <= u[off + 10] < len(self._rows) else -1
             if intent >= 0:
                 s = [x[7], 0.0, float(u[off + 8]), 0.0]
@@ -496,7 +501,7 @@ class RTAFilter:
         if st_prev == 0.0:
             # passing the pilot's command through: the command being applied is the pilot's, moving at his rate
             c_n, v_n, c_p, v_p = un, rate_n, up, rate_p
-        paths = self._traffic_paths(u) if cfg.n_traffic else []
+        paths = self._traffic_paths(u, phase == 0.0) if cfg.n_traffic else []
         if phase == 0.0:
             hb, tb, jb = [], [], []
             for b in range(nb):

@@ -171,9 +171,10 @@ if __name__ == "__main__":
     print(json.dumps(run()))
 
 
-def _collision_diagram(n: int, stop: float, bypass: bool, tmp: str, filter_hz: float | None = None):
-    """The diagram of ``n`` F-16s converging on one point, each with its collision-avoidance filter (at the
-    communication rate, or at ``filter_hz``: evaluated every few points, its output held in between)."""
+def _collision_diagram(n: int, stop: float, tmp: str, filter_fields: dict, rate_hz: int = 120):
+    """The diagram of ``n`` F-16s converging on one point, each with its collision-avoidance filter (the
+    roundabout protocol of ``campaigns/f16_collision_ring.toml``, ``filter_fields`` on top), JSBSim and the
+    communication step at ``rate_hz``."""
     import json
     from pathlib import Path
 
@@ -182,61 +183,79 @@ def _collision_diagram(n: int, stop: float, bypass: bool, tmp: str, filter_hz: f
     from testbed.rta.traffic import collision_blocks, ring_ics
 
     names = [f"a{i + 1}" for i in range(n)]
-    ff = {"bypass": bypass} | ({"step_size": 1.0 / filter_hz} if filter_hz else {})
-    blocks, conns = collision_blocks(names, filter_fields=ff)
+    blocks, conns = collision_blocks(names, filter_fields=filter_fields, protocol="roundabout")
     for a, ic in ring_ics(names, radius_ft=15000.0).items():
         blocks[a]["ic"] = ic
+        blocks[a]["dt"] = 1.0 / rate_hz
         blocks[f"pilot_{a}"]["heading_deg"] = ic["ic/psi-true-deg"]
-    cfg = {"campaign": {"name": f"collision_{n}"}, "simulation": {"stop_time": stop, "rate_hz": 120},
+    cfg = {"campaign": {"name": f"collision_{n}"}, "simulation": {"stop_time": stop, "rate_hz": rate_hz},
            "blocks": blocks, "connections": conns}
-    path = Path(tmp) / f"collision_{n}_{int(bypass)}_{filter_hz or 0:g}.json"
+    path = Path(tmp) / f"collision_{n}_{len(list(Path(tmp).iterdir()))}.json"
     path.write_text(json.dumps(cfg))
     d, model = build_diagram(load_campaign(path).runs[0])
     return d, model.simulation.h, names
 
 
+def _positions_ft(res, names, every: int) -> np.ndarray:
+    """North, east, up [ft] of every aircraft at every ``every``-th sample (flat earth at the origin)."""
+    from testbed.rta.terrain import map_constants
+
+    _, _, kn, ke = map_constants(0.0, 0.0)
+    return np.array([[np.asarray(res[f"{a}.position/lat-geod-deg"])[::every] * kn / 0.3048,
+                      np.asarray(res[f"{a}.position/long-gc-deg"])[::every] * ke / 0.3048,
+                      np.asarray(res[f"{a}.position/h-sl-ft"])[::every]] for a in names])
+
+
 def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     """Real-time factor of ``n`` JSBSim F-16s with their filters (one process, one core): the ring of
     :func:`testbed.rta.traffic.ring_ics` (all converging on the centre, 15 000 ft away, at 450 kt: the conflict
-    at 17-20 s), 120 Hz, ``stop`` seconds; and for context the same diagram with every filter bypassed (JSBSim,
-    pilots, inner loops, link and master alone), the same with the filters at 40 Hz (every third point, the
-    command held: the rate lever, with that run's separation and infeasible steps), the filters' in-C step time
-    (median and mean: the conflict costs
-    more, every other aircraft then predicted on its broadcast escape) with their share of the wall time, and a bare
-    JSBSim F-16 step with the share of the wall time eight of them would take."""
+    at 17-20 s) with the roundabout protocol, ``stop`` seconds.
+
+    * ``collision_<n>_realtime_factor``: as ``campaigns/f16_collision_ring.toml`` flies it (120 Hz, every filter
+      predicting at every step), with the filters' in-C step time and share of the wall time;
+    * ``..._predict_10hz_...``: the filters predicting once per data-link delivery (``predict_every = 12``: the
+      clearances held for 0.1 s, the blending and the command still at 120 Hz), with that run's separation and
+      infeasible steps;
+    * ``..._bypassed_...``: every filter bypassed (JSBSim, pilots, inner loops, link and master alone);
+    * ``..._60hz_...``: JSBSim and the whole diagram at 60 Hz (``predict_every = 6``), with the largest distance
+      between its paths and those of the 120 Hz run with the same prediction rate (the integration-rate cost);
+    * ``jsbsim_f16_step_us``: one bare JSBSim F-16 step (one instance, hot in cache), and the share of the wall
+      time ``n`` of them would take.
+    """
     import tempfile
 
     import jsbsim
 
     from testbed.core.simulator import Simulator
 
-    out = {}
+    out, paths = {}, {}
+    runs = (("", {}, 120), ("_predict_10hz", {"predict_every": 12}, 120), ("_bypassed", {"bypass": True}, 120),
+            ("_60hz", {"predict_every": 6}, 60))
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        for bypass, hz in ((False, None), (True, None), (False, 40.0)):
-            d, h, names = _collision_diagram(n, stop, bypass, tmp, hz)
+        for key, fields, hz in runs:
+            d, h, names = _collision_diagram(n, stop, tmp, fields, hz)
             sim = Simulator(d, step_size=h)
             t0 = time.perf_counter()
             res = sim.run(stop)
             wall = time.perf_counter() - t0
-            if hz:
-                out[f"collision_{n}_filters_40hz_realtime_factor"] = stop / wall
-                out[f"collision_{n}_filters_40hz_min_separation_ft"] = float(np.min(res["sep.min"]))
-                out[f"collision_{n}_filters_40hz_infeasible_steps"] = int(sum(np.sum(res[f"ca_{a}.status"] == 2)
-                                                                              for a in names))
+            p = f"collision_{n}{key}"
+            out[f"{p}_realtime_factor"] = stop / wall
+            out[f"{p}_min_separation_ft"] = float(np.min(res["sep.min"]))
+            if key == "_bypassed":
                 continue
-            key = f"collision_{n}_bypassed_realtime_factor" if bypass else f"collision_{n}_realtime_factor"
-            out[key] = stop / wall
-            if not bypass:
+            out[f"{p}_infeasible_steps"] = int(sum(np.sum(res[f"ca_{a}.status"] == 2) for a in names))
+            paths[key] = _positions_ft(res, names, hz // 10)
+            if key == "":
                 solve = np.concatenate([res[f"ca_{a}.solve_time"] for a in names])
                 out[f"collision_{n}_filter_step_us_median"] = float(np.median(solve) * 1e6)
                 out[f"collision_{n}_filter_step_us_mean"] = float(np.mean(solve) * 1e6)
                 out[f"collision_{n}_filter_share_of_wall"] = float(np.sum(solve)) / wall
-                out[f"collision_{n}_min_separation_ft"] = float(np.min(res["sep.min"]))
-                out[f"collision_{n}_infeasible_steps"] = int(sum(np.sum(res[f"ca_{a}.status"] == 2) for a in names))
                 out[f"collision_{n}_engine"] = d.blocks[f"ca_{names[0]}"].engine.engine
-            else:
-                out[f"collision_{n}_bypassed_min_separation_ft"] = float(np.min(res["sep.min"]))
+    a, b = paths["_predict_10hz"], paths["_60hz"]
+    m = min(a.shape[2], b.shape[2])
+    out[f"collision_{n}_60hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
+                                                                                     axis=1)))
     fdm = jsbsim.FGFDMExec(None)
     fdm.set_debug_level(0)
     fdm.load_model("f16")

@@ -219,7 +219,8 @@ static double tbr_value(double n, double e, double h, int k, double f, double on
 }
 
 #if TBR_NT > 0
-static void tbr_traffic(const double* io) {
+/* every other aircraft's predicted path (full) or only its present position (between predictions) */
+static void tbr_traffic(const double* io, int full) {
     int j, k;
     for (j = 0; j < TBR_NT; ++j) {
         const double* u = io + 11 + TBR_NTF * j;
@@ -239,6 +240,7 @@ static void tbr_traffic(const double* io) {
             }
         }
         tbr_path[j][0][0] = x[0]; tbr_path[j][0][1] = x[1]; tbr_path[j][0][2] = x[2];
+        if (!full) continue;
         if (intent >= 0) {
             const double* row = tbr_backups + TBR_NBF * intent;
             double s[4], h0 = row[3] == 2.0 ? row[2] : x[2];
@@ -333,7 +335,7 @@ static void tbr_step(double* io) {
     if (st_prev == 0.0) { c_n = un; v_n = rate_n; c_p = up; v_p = rate_p; }
     s0[0] = c_n; s0[1] = v_n; s0[2] = c_p; s0[3] = v_p;
 #if TBR_NT > 0
-    tbr_traffic(io);
+    tbr_traffic(io, st[10] == 0.0);
 #endif
     if (st[10] == 0.0) {
         for (i = 0; i < TBR_NB; ++i) {
