@@ -50,7 +50,9 @@ converging at once an aircraft's three escapes (either turn, a climb) all lead i
 radius, 444 and 473 ft).  Acting from a predicted margin of 1500 ft (escape alone under 750 ft) is what keeps the
 straight-on predictions of aircraft that are already turning feasible: with 500 / 250 ft, 4 of 8 draws had
 infeasible steps (5-131 per run, a filter whose right turn ran into the straight-on extrapolation of its turning
-neighbours), with 1000 / 500 ft one of 8.
+neighbours), with 1000 / 500 ft one of 8.  It needs every aircraft to fly the same manoeuvre: a second escape (a
+climb) for every filter broke the circulation (6 of 8 draws below the radius), and an intruder that ignores the
+others and crosses the circulation was not avoided in 1 of 8 draws (346 ft).
 
 Assumptions: the design model predicts each aircraft well enough for the
 blending margins (``h_full``); a cooperative aircraft flies the backup it
