@@ -114,6 +114,49 @@ def test_held_predictions_and_turn_model_c_equals_python():
         RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, traffic_model="curved")
 
 
+def _handback_run(handback_s: float):
+    """A head-on intruder makes the filter act; at 3 s it is gone (far behind, parting) and the pilot, who keeps
+    rolling left and right, gets the aircraft back.  Returns (C outputs, Python outputs, filter)."""
+    cfg = RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, cooperative=False, horizon=8.0, dt=0.25, subsamples=2,
+                    h_on=1500.0, h_full=750.0, handback_s=handback_s)
+    f = RTAFilter(cfg, compiled=True)
+    assert f.engine == "c", f.engine_reason
+    state, outs, refs = f.initial_state(), [], []
+    for k in range(int(8.0 * 120)):
+        t = k / 120.0
+        u = _state(0.0, 0.0, 10000.0, 450.0, 0.0) + [1.0 + 0.5 * math.sin(1.3 * t), 0.4 * math.sin(2.0 * t)]
+        north = 6000.0 - 1500.0 * t if t < 3.0 else -40000.0
+        u += _state(north, 100.0, 10000.0, 450.0, 180.0) + [0.05, -1.0]
+        ref, state = f.python_step(u, state)
+        refs.append(ref)
+        outs.append(f.step(u))
+    return outs, refs, f
+
+
+def test_handback_decays_on_the_pilots_command_in_bounded_time():
+    out0, _, f = _handback_run(0.0)
+    out1, ref1, _ = _handback_run(0.5)
+    for a, b in zip(out1, ref1):
+        assert a[:-1] == b[:-1]  # C = Python to the last bit, solve_time aside
+    ist, ilam, inn, ipn = f.idx["status"], f.idx["lam"], f.idx["n_cmd_nom"], f.idx["p_cmd_nom"]
+
+    def handback(outs):
+        k1 = next(k for k, o in enumerate(outs) if k > 360 and o[ilam] == 1.0)  # the weight back at 1
+        k2 = next(k for k, o in enumerate(outs) if k > k1 and o[ist] == 0.0)  # the pilot's command exactly
+        return k1, k2
+    assert any(o[ist] != 0.0 for o in out1[:360])  # the filter acted on the intruder
+    k1, k2 = handback(out1)
+    dev = [max(abs(o[0] - o[inn]), abs(o[1] - o[ipn])) for o in out1[k1:k2]]
+    bound = 0.5 * math.log(dev[0] / 0.005) + 2.0 / 120.0
+    assert (k2 - k1) / 120.0 <= bound, ((k2 - k1) / 120.0, bound)
+    assert all(b <= a * 1.0001 for a, b in zip(dev, dev[1:])) and out1[k2][0] == out1[k2][inn]
+    # the shaper chasing a pilot who keeps moving the stick hands back later, or not at all within the run
+    k1s, k2s = handback(out0) if any(o[ist] == 0.0 for o in out0[400:]) else (None, len(out0))
+    assert k2s - (k1s or 0) > k2 - k1
+    with pytest.raises(ConfigurationError, match="handback_s"):
+        RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, handback_s=-1.0)
+
+
 def test_bad_traffic_configurations_are_refused():
     with pytest.raises(ConfigurationError, match="barrier"):
         RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, barrier="ttc")  # no ttc_s
@@ -213,7 +256,7 @@ def test_encounter_draws_meet_at_the_drawn_closest_point(kind):
 # -- 5. the campaign file -----------------------------------------------------------------------------------------
 def test_campaign_file_is_what_the_generators_give():
     cfg = tomllib.loads(CAMPAIGN.read_text())
-    blocks, conns = collision_blocks(["a1", "a2"], filter_fields={"ttc_s": 0.5})
+    blocks, conns = collision_blocks(["a1", "a2"], filter_fields={"ttc_s": 0.5, "handback_s": 0.5})
     assert cfg["connections"] == conns
     for name, b in blocks.items():
         got = {k: v for k, v in cfg["blocks"][name].items() if k not in ("ic", "encounter")}

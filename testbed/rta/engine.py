@@ -48,6 +48,10 @@ and in the generated C, ``csrc/tb_rta.c``):
    prediction assumed), clipped to the command box; when ``lambda = 1`` again
    and the output has come within the snap thresholds of the pilot's command
    (and its rate of his), it is the pilot's command exactly: the hand-back.
+   With ``handback_s > 0`` the output no longer goes through the shaper once
+   ``lambda = 1``: its deviation from the pilot's command decays by
+   ``exp(-step / handback_s)`` per step on top of that command, so the
+   hand-back time is bounded even while the pilot keeps moving the stick.
 
 Statuses (:class:`~testbed.metrics.status.FilterStatus`): 0 inactive (``u ==
 u_nom`` exactly), 1 active (blending, or the command box clipping the pilot's
@@ -165,6 +169,12 @@ class RTAConfig:
         The block's step [s] (the shaper of the deviation is integrated over it).
     snap : (float, float)
         Distance from the pilot's command under which the hand-back happens: load factor [-], roll rate [rad/s].
+    handback_s : float
+        How the output returns to the pilot once the blending weight is back at 1 (the escape no longer asked
+        for).  0: it follows his command through the command shaper until within ``snap`` (a pilot who keeps
+        moving the stick is chased at the shaper's rates, and the hand-back waits until he settles); > 0: its
+        deviation from his command decays by ``exp(-step / handback_s)`` per step, riding on his command and his
+        rate, so the hand-back comes ``handback_s ln(deviation / snap)`` seconds later whatever he does.
     lat0, lon0 : float
         Origin of the flat-earth map [deg].
     name : str
@@ -198,6 +208,7 @@ class RTAConfig:
     kappa: float = 0.02
     step: float = 1.0 / 120.0
     snap: tuple[float, float] = (0.01, 0.005)
+    handback_s: float = 0.0
     lat0: float = 0.0
     lon0: float = 0.0
     name: str = "rta"
@@ -234,6 +245,8 @@ class RTAConfig:
                                      f"does not contain the real one), got {self.orbit_radius_factor}")
         if not self.h_on > self.h_full:
             raise ConfigurationError(f"RTA filter {self.name!r}: h_on {self.h_on} must exceed h_full {self.h_full}")
+        if not (self.handback_s >= 0.0 and math.isfinite(self.handback_s)):
+            raise ConfigurationError(f"RTA filter {self.name!r}: handback_s must be >= 0, got {self.handback_s!r}")
         if not (isinstance(self.predict_every, int) and self.predict_every >= 1):
             raise ConfigurationError(f"RTA filter {self.name!r}: predict_every must be an integer >= 1, got "
                                      f"{self.predict_every!r}")
@@ -338,6 +351,7 @@ class RTAFilter:
         self._terms = _Terms(config)
         self._rows = [b.constants() for b in config.backups]
         self._map = map_constants(config.lat0, config.lon0)
+        self._handback_decay = math.exp(-config.step / config.handback_s) if config.handback_s > 0.0 else 0.0
         ins, outs = config.input_names(), config.output_names()
         self.input_names = [n for n, _ in ins]
         self.input_units = [u for _, u in ins]
@@ -522,9 +536,16 @@ class RTAFilter:
         if lam == 1.0 and st_prev == 0.0:
             yn_raw, yp_raw, status = un, up, 0
         else:
-            nt, pt = backup_command(self._rows[b], x0, start_altitude(self._rows[b], x0[2]), m)
-            c_n, v_n = shaper_step(c_n, v_n, lam * un + (1.0 - lam) * nt, sh.n_rate, sh, cfg.step)
-            c_p, v_p = shaper_step(c_p, v_p, lam * up + (1.0 - lam) * pt, sh.p_rate, sh, cfg.step)
+            if lam == 1.0 and cfg.handback_s > 0.0:
+                # handing back: the deviation from the pilot's command decays on top of his command
+                a = self._handback_decay
+                cn_new, cp_new = un + a * (c_n - un_prev), up + a * (c_p - up_prev)
+                v_n, v_p = (cn_new - c_n) / cfg.step, (cp_new - c_p) / cfg.step
+                c_n, c_p = cn_new, cp_new
+            else:
+                nt, pt = backup_command(self._rows[b], x0, start_altitude(self._rows[b], x0[2]), m)
+                c_n, v_n = shaper_step(c_n, v_n, lam * un + (1.0 - lam) * nt, sh.n_rate, sh, cfg.step)
+                c_p, v_p = shaper_step(c_p, v_p, lam * up + (1.0 - lam) * pt, sh.p_rate, sh, cfg.step)
             eps_n, eps_p = cfg.snap
             if (lam == 1.0 and abs(c_n - un) < eps_n and abs(c_p - up) < eps_p and abs(v_n - rate_n) < 10 * eps_n
                     and abs(v_p - rate_p) < 10 * eps_p):
@@ -555,11 +576,13 @@ class RTAFilter:
              "EVERY": cfg.predict_every,
              "NOUT": self.n_out,
              "TERRAIN": int(cfg.terrain is not None), "FENCE": int(cfg.fence is not None), "ORBIT": int(cfg.orbit),
-             "NTF": _NTF, "TTC": int(cfg.barrier == "ttc"), "TURN": int(cfg.traffic_model == "turn")}
+             "NTF": _NTF, "TTC": int(cfg.barrier == "ttc"), "TURN": int(cfg.traffic_model == "turn"),
+             "HANDBACK": int(cfg.handback_s > 0.0)}
         f = {"DT": cfg.dt, "STEP": cfg.step, "FLOOR": cfg.floor_ft, "RADIUS": cfg.radius_ft, "TTCS": cfg.ttc_s,
              "HON": cfg.h_on, "HFULL": cfg.h_full, "RFAC": cfg.orbit_radius_factor, "SWITCH": cfg.switch_margin,
              "EPS": cfg.terminal_weight, "KAPPA": cfg.kappa, "SNAPN": cfg.snap[0], "SNAPP": cfg.snap[1],
-             "LAT0": lat0, "LON0": lon0, "KN": kn, "KE": ke, "TAUN": m.tau_n, "KI": m.k_i, "CY": m.c_y,
+             "LAT0": lat0, "LON0": lon0, "HBA": self._handback_decay, "KN": kn, "KE": ke, "TAUN": m.tau_n,
+             "KI": m.k_i, "CY": m.c_y,
              "NMIN": m.n_min, "NMAX": m.n_max, "PMAX": m.p_max, "KC": sh.k_c,
              "KV": sh.k_v, "NRATE": sh.n_rate, "PRATE": sh.p_rate}
         lines = ["/* generated by testbed.rta.engine; do not edit */\n", TB_EXPORT_PREAMBLE]

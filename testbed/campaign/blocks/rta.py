@@ -109,6 +109,10 @@ class _RTACommon(BlockConfigBase):
                                                           "alone; > 0: next to a limit the escape that moves away "
                                                           "wins, testbed.rta.engine).")
     dt_pred: float = Field(0.2, gt=0, description="RK4 step of the predictions [s].")
+    handback_s: float = Field(0.0, ge=0, description="Hand-back time constant [s]: 0, the output follows the "
+                                                   "pilot's command through the command shaper until within the "
+                                                   "snap distance; > 0, its deviation from his command decays with "
+                                                   "this time constant on top of his command (testbed.rta.engine).")
     predict_every: int = Field(1, ge=1, description="Predict every n-th step and hold the clearances in between "
                                                     "(the blending, the escape's command and the hand-back still "
                                                     "run every step; with a traffic link, its period over the "
@@ -149,7 +153,7 @@ class _RTACommon(BlockConfigBase):
                     shaper=Shaper(n_rate=self.n_rate, p_rate=self.p_rate), dt=self.dt_pred,
                     subsamples=self.subsamples, horizon=self.horizon,
                     h_on=self.h_on, h_full=self.h_full, switch_margin=self.switch_margin,
-                    predict_every=self.predict_every,
+                    predict_every=self.predict_every, handback_s=self.handback_s,
                     terminal_weight=self.terminal_weight, step=self._step(ctx),
                     name=name)
 

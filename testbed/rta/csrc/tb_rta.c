@@ -359,10 +359,19 @@ static void tbr_step(double* io) {
     if (lam == 1.0 && st_prev == 0.0) {
         yn_raw = un; yp_raw = up; status = 0;
     } else {
-        const double* row = tbr_backups + TBR_NBF * b;
-        tbr_cmd(row, x0, row[3] == 2.0 ? row[2] : x0[2], cos(x0[4]), cos(x0[6]), &nt, &pt);
-        tbr_shape(&c_n, &v_n, lam * un + (1.0 - lam) * nt, TBR_NRATE, TBR_STEP);
-        tbr_shape(&c_p, &v_p, lam * up + (1.0 - lam) * pt, TBR_PRATE, TBR_STEP);
+#if TBR_HANDBACK
+        if (lam == 1.0) { /* handing back: the deviation from the pilot's command decays on top of his command */
+            double cn_new = un + TBR_HBA * (c_n - st[7]), cp_new = up + TBR_HBA * (c_p - st[8]);
+            v_n = (cn_new - c_n) / TBR_STEP; v_p = (cp_new - c_p) / TBR_STEP;
+            c_n = cn_new; c_p = cp_new;
+        } else
+#endif
+        {
+            const double* row = tbr_backups + TBR_NBF * b;
+            tbr_cmd(row, x0, row[3] == 2.0 ? row[2] : x0[2], cos(x0[4]), cos(x0[6]), &nt, &pt);
+            tbr_shape(&c_n, &v_n, lam * un + (1.0 - lam) * nt, TBR_NRATE, TBR_STEP);
+            tbr_shape(&c_p, &v_p, lam * up + (1.0 - lam) * pt, TBR_PRATE, TBR_STEP);
+        }
         if (lam == 1.0 && fabs(c_n - un) < TBR_SNAPN && fabs(c_p - up) < TBR_SNAPP
             && fabs(v_n - rate_n) < 10 * TBR_SNAPN && fabs(v_p - rate_p) < 10 * TBR_SNAPP) {
             yn_raw = un; yp_raw = up; status = 0; /* the hand-back */
