@@ -219,6 +219,8 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     * ``..._bypassed_...``: every filter bypassed (JSBSim, pilots, inner loops, link and master alone);
     * ``..._60hz_...``: JSBSim and the whole diagram at 60 Hz (``predict_every = 6``), with the largest distance
       between its paths and those of the 120 Hz run with the same prediction rate (the integration-rate cost);
+    * ``..._jsbsim_only_...``: the ``n`` F-16s alone in the master (their sticks held at 0, every output recorded):
+      the ceiling of any diagram of ``n`` JSBSim F-16s at 120 Hz on this machine;
     * ``jsbsim_f16_step_us``: one bare JSBSim F-16 step (one instance, hot in cache), and the share of the wall
       time ``n`` of them would take.
     """
@@ -252,6 +254,9 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
                 out[f"collision_{n}_filter_step_us_mean"] = float(np.mean(solve) * 1e6)
                 out[f"collision_{n}_filter_share_of_wall"] = float(np.sum(solve)) / wall
                 out[f"collision_{n}_engine"] = d.blocks[f"ca_{names[0]}"].engine.engine
+        alone = {"campaign": {"name": "alone"}, "simulation": {"stop_time": stop, "rate_hz": 120},
+                 "blocks": {a: _alone_table(n, a) for a in names}, "connections": []}
+        out[f"collision_{n}_jsbsim_only_realtime_factor"] = _run_rtf(alone, tmp, stop)
     a, b = paths["_predict_10hz"], paths["_60hz"]
     m = min(a.shape[2], b.shape[2])
     out[f"collision_{n}_60hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
@@ -272,3 +277,31 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     out[f"collision_{n}_jsbsim_share_of_wall"] = (n * out["jsbsim_f16_step_us"] * 1e-6 * 120.0
                                                   * out[f"collision_{n}_realtime_factor"])
     return out
+
+
+def _alone_table(n: int, a: str) -> dict:
+    """Aircraft ``a``'s JSBSim table of the ring diagram, its sticks held at 0."""
+    from testbed.rta.traffic import collision_blocks, ring_ics
+
+    names = [f"a{i + 1}" for i in range(n)]
+    blocks, _ = collision_blocks(names, protocol="roundabout")
+    return blocks[a] | {"ic": ring_ics(names, radius_ft=15000.0)[a],
+                        "inputs": {"fcs/elevator-cmd-norm": 0.0, "fcs/aileron-cmd-norm": 0.0}}
+
+
+def _run_rtf(cfg: dict, tmp: str, stop: float) -> float:
+    """Real-time factor of the one run of the campaign ``cfg``."""
+    import json
+    from pathlib import Path
+
+    from testbed.campaign.execute import build_diagram
+    from testbed.campaign.spec import load_campaign
+    from testbed.core.simulator import Simulator
+
+    path = Path(tmp) / f"{cfg['campaign']['name']}.json"
+    path.write_text(json.dumps(cfg))
+    d, model = build_diagram(load_campaign(path).runs[0])
+    sim = Simulator(d, step_size=model.simulation.h)
+    t0 = time.perf_counter()
+    sim.run(stop)
+    return stop / (time.perf_counter() - t0)
