@@ -256,7 +256,7 @@ def test_encounter_draws_meet_at_the_drawn_closest_point(kind):
 # -- 5. the campaign file -----------------------------------------------------------------------------------------
 def test_campaign_file_is_what_the_generators_give():
     cfg = tomllib.loads(CAMPAIGN.read_text())
-    blocks, conns = collision_blocks(["a1", "a2"], filter_fields={"ttc_s": 0.5, "handback_s": 0.5})
+    blocks, conns = collision_blocks(["a1", "a2"], filter_fields={"ttc_s": 0.5, "handback_s": 0.5, "c_y": 3.0e-4})
     assert cfg["connections"] == conns
     for name, b in blocks.items():
         got = {k: v for k, v in cfg["blocks"][name].items() if k not in ("ic", "encounter")}
