@@ -294,6 +294,36 @@ def test_ring_campaign_file_is_what_the_generators_give():
     assert {c["filter"] for c in cfg["criteria"] if c["kind"] == "filter_health"} == {f"ca_{a}" for a in names}
 
 
+def test_roundabout_keeps_eight_aircraft_apart(tmp_path):
+    """Two draws of the eight-aircraft ring campaign, as shipped: every pair above the radius, every filter feasible,
+    and the unprotected ring (every filter bypassed) below it, so the criterion can fail."""
+    cfg = tomllib.loads(RING.read_text())
+    z = cfg["sweep"]["zip"]
+    for k in list(z):
+        z[k] = z[k][:2]
+    p = tmp_path / "ring_short.json"
+    p.write_text(json.dumps(cfg))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run_campaign(p, tmp_path / "out", workers=2, report=False)
+    rows = list(csv.DictReader((tmp_path / "out" / "summary.csv").open()))
+    assert [r["status"] for r in rows] == ["passed", "passed"], rows
+    assert all(float(r["min_separation"]) > 1000.0 for r in rows)
+    assert all(float(r[f"ca_a{i}.infeasible_fraction"]) == 0.0 for r in rows for i in range(1, 9))
+    for i in range(1, 9):
+        cfg["blocks"][f"ca_a{i}"]["bypass"] = True
+    cfg["criteria"] = [c for c in cfg["criteria"] if c["kind"] != "filter_health"]
+    cfg["metrics"] = [m for m in cfg["metrics"] if not m["name"].endswith("_episodes")]
+    cfg["report"]["plots"] = cfg["report"]["plots"][:1]  # the filters' margins are not outputs of a bypassed one
+    cfg["sweep"]["zip"] = {k: v[:1] for k, v in z.items()}
+    p.write_text(json.dumps(cfg))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run_campaign(p, tmp_path / "unprotected", workers=1, report=False)
+    row = next(csv.DictReader((tmp_path / "unprotected" / "summary.csv").open()))
+    assert row["status"] == "failed" and float(row["min_separation"]) < 500.0, row
+
+
 def test_unknown_collision_protocol_is_refused():
     with pytest.raises(ConfigurationError, match="roundabout"):
         collision_blocks(["a1", "a2"], protocol="tcas")
