@@ -294,6 +294,16 @@ def test_ring_campaign_file_is_what_the_generators_give():
     assert {c["filter"] for c in cfg["criteria"] if c["kind"] == "filter_health"} == {f"ca_{a}" for a in names}
 
 
+def _run_rows(cfg: dict, out: Path, workers: int) -> list[dict]:
+    """Run the campaign ``cfg`` (written next to ``out``) into ``out``; its summary rows."""
+    p = out.with_suffix(".json")
+    p.write_text(json.dumps(cfg))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run_campaign(p, out, workers=workers, report=False)
+    return list(csv.DictReader((out / "summary.csv").open()))
+
+
 def test_roundabout_keeps_eight_aircraft_apart(tmp_path):
     """Two draws of the eight-aircraft ring campaign, as shipped: every pair above the radius, every filter feasible,
     and the unprotected ring (every filter bypassed) below it, so the criterion can fail."""
@@ -301,12 +311,7 @@ def test_roundabout_keeps_eight_aircraft_apart(tmp_path):
     z = cfg["sweep"]["zip"]
     for k in list(z):
         z[k] = z[k][:2]
-    p = tmp_path / "ring_short.json"
-    p.write_text(json.dumps(cfg))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        run_campaign(p, tmp_path / "out", workers=2, report=False)
-    rows = list(csv.DictReader((tmp_path / "out" / "summary.csv").open()))
+    rows = _run_rows(cfg, tmp_path / "ring_short", workers=2)
     assert [r["status"] for r in rows] == ["passed", "passed"], rows
     assert all(float(r["min_separation"]) > 1000.0 for r in rows)
     assert all(float(r[f"ca_a{i}.infeasible_fraction"]) == 0.0 for r in rows for i in range(1, 9))
@@ -316,11 +321,7 @@ def test_roundabout_keeps_eight_aircraft_apart(tmp_path):
     cfg["metrics"] = [m for m in cfg["metrics"] if not m["name"].endswith("_episodes")]
     cfg["report"]["plots"] = cfg["report"]["plots"][:1]  # the filters' margins are not outputs of a bypassed one
     cfg["sweep"]["zip"] = {k: v[:1] for k, v in z.items()}
-    p.write_text(json.dumps(cfg))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        run_campaign(p, tmp_path / "unprotected", workers=1, report=False)
-    row = next(csv.DictReader((tmp_path / "unprotected" / "summary.csv").open()))
+    row = _run_rows(cfg, tmp_path / "unprotected", workers=1)[0]
     assert row["status"] == "failed" and float(row["min_separation"]) < 500.0, row
 
 
@@ -347,12 +348,7 @@ def test_collision_campaign_keeps_the_radius_and_unprotected_does_not(tmp_path):
         if c["name"] in ("a1_filter_feasible", "a1_episodes"):
             c["when"] = {"ca_a1.bypass": False}
     cfg["simulation"]["stop_time"] = 34.0  # every closest point is before 31 s
-    p = tmp_path / "f16_collision_short.json"
-    p.write_text(json.dumps(cfg))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        run_campaign(p, tmp_path / "out", workers=2, report=False)
-    rows = list(csv.DictReader((tmp_path / "out" / "summary.csv").open()))
+    rows = _run_rows(cfg, tmp_path / "f16_collision_short", workers=2)
     assert len(rows) == 4
     for r in rows[:3]:
         assert r["status"] == "passed", r
