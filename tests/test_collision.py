@@ -278,7 +278,7 @@ def test_campaign_file_is_what_the_generators_give():
 def test_ring_campaign_file_is_what_the_generators_give():
     cfg = tomllib.loads(RING.read_text())
     names = [f"a{i + 1}" for i in range(8)]
-    blocks, conns = collision_blocks(names, protocol="roundabout")
+    blocks, conns = collision_blocks(names, protocol="roundabout", filter_fields={"predict_every": 12})
     assert cfg["connections"] == conns
     assert {k: {f: v for f, v in b.items() if f not in ("ic", "heading_deg")} for k, b in cfg["blocks"].items()} == {
         k: {f: v for f, v in b.items() if f != "ic"} for k, b in blocks.items()}

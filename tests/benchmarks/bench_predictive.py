@@ -211,10 +211,10 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     :func:`testbed.rta.traffic.ring_ics` (all converging on the centre, 15 000 ft away, at 450 kt: the conflict
     at 17-20 s) with the roundabout protocol, ``stop`` seconds.
 
-    * ``collision_<n>_realtime_factor``: as ``campaigns/f16_collision_ring.toml`` flies it (120 Hz, every filter
-      predicting at every step), with the filters' in-C step time and share of the wall time;
-    * ``..._predict_10hz_...``: the filters predicting once per data-link delivery (``predict_every = 12``: the
-      clearances held for 0.1 s, the blending and the command still at 120 Hz), with that run's separation and
+    * ``collision_<n>_realtime_factor``: as ``campaigns/f16_collision_ring.toml`` flies it (120 Hz, the filters
+      predicting once per data-link delivery, ``predict_every = 12``: the clearances held for 0.1 s, the blending and
+      the command at every step), with the filters' in-C step time and share of the wall time;
+    * ``..._predict_every_step_...``: the filters predicting at every step, with that run's separation and
       infeasible steps;
     * ``..._bypassed_...``: every filter bypassed (JSBSim, pilots, inner loops, link and master alone);
     * ``..._60hz_...``: JSBSim and the whole diagram at 60 Hz (``predict_every = 6``), with the largest distance
@@ -231,8 +231,8 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     from testbed.core.simulator import Simulator
 
     out, paths = {}, {}
-    runs = (("", {}, 120), ("_predict_10hz", {"predict_every": 12}, 120), ("_bypassed", {"bypass": True}, 120),
-            ("_60hz", {"predict_every": 6}, 60))
+    runs = (("", {"predict_every": 12}, 120), ("_predict_every_step", {"predict_every": 1}, 120),
+            ("_bypassed", {"bypass": True}, 120), ("_60hz", {"predict_every": 6}, 60))
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         for key, fields, hz in runs:
@@ -257,7 +257,7 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
         alone = {"campaign": {"name": "alone"}, "simulation": {"stop_time": stop, "rate_hz": 120},
                  "blocks": {a: _alone_table(n, a) for a in names}, "connections": []}
         out[f"collision_{n}_jsbsim_only_realtime_factor"] = _run_rtf(alone, tmp, stop)
-    a, b = paths["_predict_10hz"], paths["_60hz"]
+    a, b = paths[""], paths["_60hz"]
     m = min(a.shape[2], b.shape[2])
     out[f"collision_{n}_60hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
                                                                                      axis=1)))
