@@ -141,8 +141,9 @@ def test_handback_decays_on_the_pilots_command_in_bounded_time():
     ist, ilam, inn, ipn = f.idx["status"], f.idx["lam"], f.idx["n_cmd_nom"], f.idx["p_cmd_nom"]
 
     def handback(outs):
-        k1 = next(k for k, o in enumerate(outs) if k > 360 and o[ilam] == 1.0)  # the weight back at 1
-        k2 = next(k for k, o in enumerate(outs) if k > k1 and o[ist] == 0.0)  # the pilot's command exactly
+        """(the step the weight is back at 1, the first step after it with the pilot's command exactly, or the end)"""
+        k1 = next(k for k, o in enumerate(outs) if k > 360 and o[ilam] == 1.0)
+        k2 = next((k for k, o in enumerate(outs) if k > k1 and o[ist] == 0.0), len(outs))
         return k1, k2
     assert any(o[ist] != 0.0 for o in out1[:360])  # the filter acted on the intruder
     k1, k2 = handback(out1)
@@ -151,8 +152,8 @@ def test_handback_decays_on_the_pilots_command_in_bounded_time():
     assert (k2 - k1) / 120.0 <= bound, ((k2 - k1) / 120.0, bound)
     assert all(b <= a * 1.0001 for a, b in zip(dev, dev[1:])) and out1[k2][0] == out1[k2][inn]
     # the shaper chasing a pilot who keeps moving the stick hands back later, or not at all within the run
-    k1s, k2s = handback(out0) if any(o[ist] == 0.0 for o in out0[400:]) else (None, len(out0))
-    assert k2s - (k1s or 0) > k2 - k1
+    k1s, k2s = handback(out0)
+    assert k2s - k1s > k2 - k1
     with pytest.raises(ConfigurationError, match="handback_s"):
         RTAConfig(TURNS, n_traffic=1, radius_ft=500.0, handback_s=-1.0)
 

@@ -408,7 +408,7 @@ def attach_c_engine(block, form_fn, compiled, owner: str) -> EngineInfo:
     if [v.offset for v in form.outputs] != list(range(o, o + nout)):
         raise ExportError(f"{owner}: the C form's outputs are not contiguous")
     ev, adv = eng.evaluator(io), eng.advancer(io)
-    # struct packs a list of floats into the buffer about twice as fast as a ctypes slice assignment
+    # struct packs the floats in one call; a ctypes slice assignment converts them one by one
     pack, unpack = struct.Struct(f"={nin}d").pack_into, struct.Struct(f"={nout}d").unpack_from
     o_bytes = o * ctypes.sizeof(ctypes.c_double)
 

@@ -753,21 +753,15 @@ class F16InnerLoopBlock(PythonBlock):
         super().__init__(name, [("n_cmd", ""), ("p_cmd", "rad/s"), ("nz", ""), ("p", "rad/s")],
                          [("elevator", ""), ("aileron", "")], feedthrough=True, step_size=step_size)
         self.loop = InnerLoop(k_p, k_i, k_r, k_ff)
-        self._memo = [None, None, None]
 
     def initialize(self, t0: float) -> None:
         self.loop.reset()
-        self._memo[:] = [None, None, None]
 
     def output_dependencies(self) -> dict[int, tuple[int, ...]]:
         return {0: (0, 2), 1: (1, 3)}
 
     def outputs_at(self, t, u):
-        # the two outputs feed inputs of the same aircraft and are read in two groups: evaluate once per inputs
-        memo = self._memo
-        if memo[0] != t or memo[1] != u:
-            memo[0], memo[1], memo[2] = t, list(u), self.loop.commands(u[0], u[1], u[2], u[3])
-        return memo[2]
+        return self.loop.commands(u[0], u[1], u[2], u[3])
 
     def update(self, t, h, u):
         self.loop.advance(u[0], u[2], h)

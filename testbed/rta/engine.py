@@ -323,6 +323,12 @@ class _Terms:
         return terms[0] if len(terms) == 1 else smooth_min(terms, cfg.kappa)
 
 
+def _turn_rate(x: Sequence[float], cg: float) -> float:
+    """Turn rate [rad/s] of an aircraft in state ``x`` (:data:`STATE_INPUTS` order, mapped) at ``cg = cos(gamma)``:
+    ``g n_z sin(phi) / (V cos(gamma))``, ``cos(gamma)`` kept above 0.1."""
+    return G_FT / x[3] * x[7] * math.sin(x[6]) / max(cg, 0.1)
+
+
 def _ramp(h: float, h_full: float, h_on: float) -> float:
     s = (h - h_full) / (h_on - h_full)
     if s <= 0.0:
@@ -410,7 +416,7 @@ class RTAFilter:
                 hh = age / k_age
                 for _ in range(k_age):
                     cg = math.cos(x[4])
-                    chid = G_FT / x[3] * x[7] * math.sin(x[6]) / max(cg, 0.1)
+                    chid = _turn_rate(x, cg)
                     x[0] += hh * FT * x[3] * cg * math.cos(x[5])
                     x[1] += hh * FT * x[3] * cg * math.sin(x[5])
                     x[2] += hh * x[3] * math.sin(x[4])
@@ -430,7 +436,7 @@ class RTAFilter:
             else:
                 cg = math.cos(x[4])
                 vh = x[3] * math.sin(x[4])
-                w = G_FT / x[3] * x[7] * math.sin(x[6]) / max(cg, 0.1) if turn else 0.0
+                w = _turn_rate(x, cg) if turn else 0.0
                 if abs(w) > 1e-6:
                     # the present turn rate held: a circular arc of radius V cos(gamma) / w
                     r, c0, s0 = FT * x[3] * cg / w, math.cos(x[5]), math.sin(x[5])

@@ -65,6 +65,7 @@ measures the separation that results.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -427,7 +428,8 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
         blocks[f"pilot_{a}"] = {"kind": "guided_pilot", **(pilot_fields or {})}
         # right of way by order: the aircraft yields to those before it (predicts them straight on, escapes
         # alone) and relies on the broadcast escapes of those after it
-        rules = {"cooperative": [names.index(o) > i for o in others]} if protocol == "right_of_way" else ROUNDABOUT
+        rules = ({"cooperative": [names.index(o) > i for o in others]} if protocol == "right_of_way"
+                 else copy.deepcopy(ROUNDABOUT))
         blocks[f"ca_{a}"] = {"kind": "rta_collision", "n_traffic": n - 1, **rules, **(filter_fields or {})}
         blocks[f"loops_{a}"] = {"kind": "f16_inner_loop", "k_ff": 0.318, "k_r": 0.3}
         for f, p in _PROPS:

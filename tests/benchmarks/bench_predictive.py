@@ -171,15 +171,10 @@ if __name__ == "__main__":
     print(json.dumps(run()))
 
 
-def _collision_diagram(n: int, stop: float, tmp: str, filter_fields: dict, rate_hz: int = 120):
-    """The diagram of ``n`` F-16s converging on one point, each with its collision-avoidance filter (the
+def _ring_campaign(n: int, stop: float, filter_fields: dict, rate_hz: int = 120) -> dict:
+    """The campaign table of ``n`` F-16s converging on one point, each with its collision-avoidance filter (the
     roundabout protocol of ``campaigns/f16_collision_ring.toml``, ``filter_fields`` on top), JSBSim and the
     communication step at ``rate_hz``."""
-    import json
-    from pathlib import Path
-
-    from testbed.campaign.execute import build_diagram
-    from testbed.campaign.spec import load_campaign
     from testbed.rta.traffic import collision_blocks, ring_ics
 
     names = [f"a{i + 1}" for i in range(n)]
@@ -188,12 +183,20 @@ def _collision_diagram(n: int, stop: float, tmp: str, filter_fields: dict, rate_
         blocks[a]["ic"] = ic
         blocks[a]["dt"] = 1.0 / rate_hz
         blocks[f"pilot_{a}"]["heading_deg"] = ic["ic/psi-true-deg"]
-    cfg = {"campaign": {"name": f"collision_{n}"}, "simulation": {"stop_time": stop, "rate_hz": rate_hz},
-           "blocks": blocks, "connections": conns}
-    path = Path(tmp) / f"collision_{n}_{len(list(Path(tmp).iterdir()))}.json"
+    return {"campaign": {"name": f"collision_{n}"}, "simulation": {"stop_time": stop, "rate_hz": rate_hz},
+            "blocks": blocks, "connections": conns}
+
+
+def _build(cfg: dict, path):
+    """The diagram and the communication step of the one run of the campaign table ``cfg`` (written to ``path``)."""
+    import json
+
+    from testbed.campaign.execute import build_diagram
+    from testbed.campaign.spec import load_campaign
+
     path.write_text(json.dumps(cfg))
     d, model = build_diagram(load_campaign(path).runs[0])
-    return d, model.simulation.h, names
+    return d, model.simulation.h
 
 
 def _positions_ft(res, names, every: int) -> np.ndarray:
@@ -225,6 +228,7 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
       time ``n`` of them would take.
     """
     import tempfile
+    from pathlib import Path
 
     import jsbsim
 
@@ -235,8 +239,9 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
             ("_bypassed", {"bypass": True}, 120), ("_60hz", {"predict_every": 6}, 60))
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
+        names = [f"a{i + 1}" for i in range(n)]
         for key, fields, hz in runs:
-            d, h, names = _collision_diagram(n, stop, tmp, fields, hz)
+            d, h = _build(_ring_campaign(n, stop, fields, hz), Path(tmp) / f"collision{key}.json")
             sim = Simulator(d, step_size=h)
             t0 = time.perf_counter()
             res = sim.run(stop)
@@ -254,9 +259,14 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
                 out[f"collision_{n}_filter_step_us_mean"] = float(np.mean(solve) * 1e6)
                 out[f"collision_{n}_filter_share_of_wall"] = float(np.sum(solve)) / wall
                 out[f"collision_{n}_engine"] = d.blocks[f"ca_{names[0]}"].engine.engine
-        alone = {"campaign": {"name": "alone"}, "simulation": {"stop_time": stop, "rate_hz": 120},
-                 "blocks": {a: _alone_table(n, a) for a in names}, "connections": []}
-        out[f"collision_{n}_jsbsim_only_realtime_factor"] = _run_rtf(alone, tmp, stop)
+        alone = _ring_campaign(n, stop, {})
+        alone["blocks"] = {a: alone["blocks"][a] | {"inputs": {"fcs/elevator-cmd-norm": 0.0,
+                                                               "fcs/aileron-cmd-norm": 0.0}} for a in names}
+        alone["connections"] = []
+        d, h = _build(alone, Path(tmp) / "alone.json")
+        t0 = time.perf_counter()
+        Simulator(d, step_size=h).run(stop)
+        out[f"collision_{n}_jsbsim_only_realtime_factor"] = stop / (time.perf_counter() - t0)
     a, b = paths[""], paths["_60hz"]
     m = min(a.shape[2], b.shape[2])
     out[f"collision_{n}_60hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
@@ -278,30 +288,3 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
                                                   * out[f"collision_{n}_realtime_factor"])
     return out
 
-
-def _alone_table(n: int, a: str) -> dict:
-    """Aircraft ``a``'s JSBSim table of the ring diagram, its sticks held at 0."""
-    from testbed.rta.traffic import collision_blocks, ring_ics
-
-    names = [f"a{i + 1}" for i in range(n)]
-    blocks, _ = collision_blocks(names, protocol="roundabout")
-    return blocks[a] | {"ic": ring_ics(names, radius_ft=15000.0)[a],
-                        "inputs": {"fcs/elevator-cmd-norm": 0.0, "fcs/aileron-cmd-norm": 0.0}}
-
-
-def _run_rtf(cfg: dict, tmp: str, stop: float) -> float:
-    """Real-time factor of the one run of the campaign ``cfg``."""
-    import json
-    from pathlib import Path
-
-    from testbed.campaign.execute import build_diagram
-    from testbed.campaign.spec import load_campaign
-    from testbed.core.simulator import Simulator
-
-    path = Path(tmp) / f"{cfg['campaign']['name']}.json"
-    path.write_text(json.dumps(cfg))
-    d, model = build_diagram(load_campaign(path).runs[0])
-    sim = Simulator(d, step_size=model.simulation.h)
-    t0 = time.perf_counter()
-    sim.run(stop)
-    return stop / (time.perf_counter() - t0)

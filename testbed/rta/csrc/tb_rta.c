@@ -219,6 +219,11 @@ static double tbr_value(double n, double e, double h, int k, double f, double on
 }
 
 #if TBR_NT > 0
+/* turn rate of an aircraft in state x at cg = cos(gamma): g nz sin(phi) / (V cos(gamma)), cos(gamma) kept above 0.1 */
+static double tbr_turn_rate(const double* x, double cg) {
+    return TBR_G / x[3] * x[7] * sin(x[6]) / (cg > 0.1 ? cg : 0.1);
+}
+
 /* every other aircraft's predicted path (full) or only its present position (between predictions) */
 static void tbr_traffic(const double* io, int full) {
     int j, k;
@@ -232,7 +237,7 @@ static void tbr_traffic(const double* io, int full) {
             double hh = age / k_age;
             for (k = 0; k < k_age; ++k) {
                 double cg = cos(x[4]);
-                double chid = TBR_G / x[3] * x[7] * sin(x[6]) / (cg > 0.1 ? cg : 0.1);
+                double chid = tbr_turn_rate(x, cg);
                 x[0] += hh * TBR_FT * x[3] * cg * cos(x[5]);
                 x[1] += hh * TBR_FT * x[3] * cg * sin(x[5]);
                 x[2] += hh * x[3] * sin(x[4]);
@@ -253,7 +258,7 @@ static void tbr_traffic(const double* io, int full) {
             double cg = cos(x[4]);
             double vh = x[3] * sin(x[4]);
 #if TBR_TURN
-            double w = TBR_G / x[3] * x[7] * sin(x[6]) / (cg > 0.1 ? cg : 0.1);
+            double w = tbr_turn_rate(x, cg);
 #else
             double w = 0.0;
 #endif
