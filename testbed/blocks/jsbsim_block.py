@@ -461,6 +461,18 @@ class JSBSimBlock(Block):
         names = [p for p in self._catalog(fdm) if re.fullmatch(r"(gear|contact)/unit(\[\d+\])?/WOW", p)]
         return [(n, pm.get_node(n)) for n in names]
 
+    def _contact_reach_ft(self, fdm, wow_props: list[str]) -> float:
+        """Height above ground [ft] of the CG above which no contact point can touch: the largest distance of a
+        contact point from the CG, plus 50 ft for a CG moving with fuel and a point moved at run time (infinite
+        when a contact's position cannot be read: every contact is then read at every step)."""
+        try:
+            cg = [fdm[f"inertia/cg-{c}-in"] for c in "xyz"]
+            far = max((math.dist(cg, [fdm[f"{nm.rsplit('/', 1)[0]}/{c}-position"] for c in "xyz"])
+                       for nm in wow_props), default=0.0)
+        except KeyError:
+            return math.inf
+        return far / 12.0 + 50.0 if math.isfinite(far) else math.inf
+
     def _check_airborne(self, fdm, t0: float) -> None:
         touching = [n for n, node in self._contact_nodes(fdm) if node.get_double_value() != 0.0]
         if touching:
@@ -579,8 +591,11 @@ class JSBSimBlock(Block):
         label = f"aircraft {self.aircraft!r}"  # SimulationError adds the block name and time
         agl = fdm.get_property_manager().get_node("position/h-agl-ft").get_double_value
         floor = self.floor_agl_ft
-        contacts = [(nm, node.get_double_value) for nm, node in self._contact_nodes(fdm)] \
-            if self.stop_on_ground else []
+        nodes = self._contact_nodes(fdm) if self.stop_on_ground else []
+        contacts = [(nm, node.get_double_value) for nm, node in nodes]
+        # no contact point can touch the ground while the CG is higher above it than the farthest one is from
+        # the CG (JSBSim's ground is one plane under the aircraft): the contacts are read below that height only
+        reach = self._contact_reach_ft(fdm, [nm for nm, _ in nodes])
         dt = self.dt
 
         def stopped(t: float, k: int) -> None:
@@ -589,18 +604,18 @@ class JSBSimBlock(Block):
                 f"{fdm.get_sim_time():.6g} s", block=self.name, time=t + k * dt)
 
         def check(t: float, k: int) -> None:
-            tk = t + (k + 1) * dt
-            if floor is not None:
-                h = agl()
-                if h < floor:
-                    raise SimulationError(
-                        f"{label}: height above ground {h:.2f} ft fell below floor_agl_ft = {floor:g} ft "
-                        f"(JSBSim does not detect crashes)", block=self.name, time=tk)
+            h = agl()
+            if floor is not None and h < floor:
+                raise SimulationError(
+                    f"{label}: height above ground {h:.2f} ft fell below floor_agl_ft = {floor:g} ft "
+                    f"(JSBSim does not detect crashes)", block=self.name, time=t + (k + 1) * dt)
+            if h > reach:
+                return
             for nm, wow in contacts:
                 if wow() != 0.0:
                     raise SimulationError(
                         f"{label}: ground contact ({nm}) with stop_on_ground=True, "
-                        f"h-agl = {agl():.2f} ft", block=self.name, time=tk)
+                        f"h-agl = {agl():.2f} ft", block=self.name, time=t + (k + 1) * dt)
 
         checking = floor is not None or bool(contacts)
         if n == 1 and not checking:

@@ -37,6 +37,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from testbed.core import native_plan
 from testbed.core.block import Block, RunContext
 from testbed.core.diagram import Diagram, split_address
 from testbed.core.errors import ConfigurationError, NonFiniteValueError, SimulationError, TerminationRequested
@@ -81,6 +82,14 @@ class Simulator:
     check_finite : bool
         Stop with :class:`NonFiniteValueError` when any signal is NaN or
         infinite (default True).
+    native : bool
+        Step the runs of C-form blocks from C (:mod:`testbed.core.native_plan`; default True): the same values,
+        fewer Python calls.  ``False`` keeps every block on its Python accessors.
+
+    Attributes
+    ----------
+    native_blocks : list of str
+        After :meth:`run`: the blocks that ran on the C path.
     """
 
     def __init__(
@@ -92,6 +101,7 @@ class Simulator:
         record: Sequence[str] | None = None,
         workdir: str | Path | None = None,
         check_finite: bool = True,
+        native: bool = True,
     ) -> None:
         if not (step_size > 0 and math.isfinite(step_size)):
             raise ConfigurationError(f"communication step must be positive, got {step_size}")
@@ -101,6 +111,8 @@ class Simulator:
         self.h = float(step_size)
         self.method = method
         self.check_finite = check_finite
+        self.native = bool(native)
+        self.native_blocks: list[str] = []
         self._tmp = None
         if workdir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="testbed-run-")
@@ -316,24 +328,38 @@ class Simulator:
                 blk.setup(RunContext(t0, float(stop_time), self.rates[name].h, wd))
             groups = self._groups()
             self._op_slots: list[tuple[str, list[int]]] = []  # output slots in evaluation order (NaN blame)
+            natives = native_plan.native_blocks(self) if self.native else {}
+            self.native_blocks = sorted(natives)
             ops_all = []
             op_kind: dict[int, str] = {}
             for kind, name, which in groups:
+                if name in natives:
+                    slots = self._slots(name, which, kind)
+                    if kind == "out":
+                        self._op_slots.append((name, slots))
+                    ops_all.append((name, (kind, which, slots)))
+                    continue
                 op = self._make_op(kind, name, which, bus)
                 owner[id(op)] = name
                 op_kind[id(op)] = kind
                 ops_all.append((name, op))
             period = math.lcm(*(r.every for r in self.rates.values())) if self.rates else 1
+            builder = native_plan.Builder(natives, {n: blocks[n] for n in natives})
             plans = []
             for p in range(period):
-                ops = [op for name, op in ops_all if p % self.rates[name].every == 0]
-                steps = []
+                active = [(name, op) for name, op in ops_all if p % self.rates[name].every == 0]
+                ops = builder.merge(active, bus, owner, op_kind)
+                steps, native_steps = [], []
                 for name in names:
                     r = self.rates[name]
                     if p % r.every == 0:
+                        if name in natives:
+                            native_steps.append((name, r.h))
+                            continue
                         do_step = blocks[name].do_step
                         steps.append((do_step, r.h, r.substeps))
                         owner[id(do_step)] = name
+                steps += builder.steps(native_steps, bus, owner)
                 plans.append((ops, steps))
             stopped: dict[str, TerminationRequested] = {}  # blocks that asked to end the run
             for name, blk in blocks.items():
@@ -345,6 +371,9 @@ class Simulator:
                     blk.initialize(t0)
                 except TerminationRequested as req:
                     stopped[name] = req
+            # the C-form blocks' buffers take every input value the Python copies just took
+            builder.inputs(natives, {n: self._slots(n, tuple(range(len(blocks[n].inputs))), "in") for n in natives},
+                           bus)
         except SimulationError:
             self._terminate(started)
             raise

@@ -31,12 +31,12 @@ import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from testbed.core.errors import ConfigurationError
+from testbed.core.errors import ConfigurationError, SimulationError
 from testbed.native import fastcall
 from testbed.native.compiler import CompileError, compile_shared
 
-__all__ = ["CForm", "CFormEngine", "CVariable", "ExportError", "OUT_PREFIX", "TB_EXPORT_PREAMBLE", "c_double",
-           "has_c_form"]
+__all__ = ["CForm", "CFormEngine", "CVariable", "ExportError", "NativeIO", "OUT_PREFIX", "TB_EXPORT_PREAMBLE",
+           "c_double", "has_c_form"]
 
 #: FMU name prefix of an output that has an input's name in the block
 OUT_PREFIX = "out."
@@ -414,14 +414,55 @@ def attach_c_engine(block, form_fn, compiled, owner: str) -> EngineInfo:
 
     def outputs_at(t, u):
         pack(io, 0, *u)
-        ev()
+        if ev():
+            raise SimulationError(f"{owner}: its C step (tbx_eval) failed", block=block.name, time=t)
         return unpack(io, o_bytes)
 
     def update(t, h, u):
         pack(io, 0, *u)
-        adv(h)
+        if adv(h):
+            raise SimulationError(f"{owner}: its C step (tbx_advance) failed over h = {h:g} s", block=block.name,
+                                  time=t)
 
     block.outputs_at, block.update = outputs_at, update
     block._c_io, block._c_engine = io, eng
     block._c_reset = lambda: eng.reset(io)
+    addr = ctypes.cast
+    block._native = NativeIO(addr(eng._eval, ctypes.c_void_p).value, addr(eng._advance, ctypes.c_void_p).value,
+                             ctypes.addressof(io), nin, o, nout, form.h_offset, form.stateful, update, (eng, io))
     return EngineInfo("c", "")
+
+
+@dataclass(frozen=True)
+class NativeIO:
+    """What the master needs to run a block's C form from its own step loop (:mod:`testbed.core.native_plan`):
+    the addresses of ``tbx_eval``, ``tbx_advance`` and the buffer, where inputs and outputs sit in it.
+
+    Attributes
+    ----------
+    eval_fn, advance_fn, io : int
+        Addresses.
+    n_in : int
+        Inputs at ``io[0:n_in]``, in input-value order.
+    out_offset, n_out : int
+        Outputs at ``io[out_offset:out_offset + n_out]``, in output-value order.
+    h_offset : int
+        Where ``tbx_advance`` reads the step.
+    stateful : bool
+        Whether ``tbx_advance`` changes the buffer (a stateless form is not advanced).
+    update : callable
+        The block's ``update`` installed with the engine (the master checks it is still the block's).
+    keep : object
+        What the addresses point into (kept alive).
+    """
+
+    eval_fn: int
+    advance_fn: int
+    io: int
+    n_in: int
+    out_offset: int
+    n_out: int
+    h_offset: int
+    stateful: bool
+    update: object
+    keep: object

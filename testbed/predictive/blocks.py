@@ -744,18 +744,27 @@ class F16InnerLoopBlock(PythonBlock):
         Roll-rate gain [s/rad].
     k_ff : float
         Roll-rate feedforward [s/rad] (:class:`~testbed.predictive.gcas.InnerLoop`).
+    compiled : {"auto", True, False}
+        Run the C form (:func:`testbed.rta.cforms.inner_loop_form`, the same numbers) when a compiler is found.
     """
 
+    native_in_master = True
+
     def __init__(self, name: str, k_p: float = 0.08, k_i: float = 0.25, k_r: float = 1.0, k_ff: float = 0.0,
-                 step_size: float | None = None) -> None:
+                 compiled: bool | str = "auto", step_size: float | None = None) -> None:
+        from testbed.native.cform import attach_c_engine
         from testbed.predictive.gcas import InnerLoop
+        from testbed.rta.cforms import inner_loop_form
 
         super().__init__(name, [("n_cmd", ""), ("p_cmd", "rad/s"), ("nz", ""), ("p", "rad/s")],
                          [("elevator", ""), ("aileron", "")], feedthrough=True, step_size=step_size)
         self.loop = InnerLoop(k_p, k_i, k_r, k_ff)
+        self.engine = attach_c_engine(self, lambda: inner_loop_form(self), compiled, f"inner loop {name!r}")
 
     def initialize(self, t0: float) -> None:
         self.loop.reset()
+        if self.engine.engine == "c":
+            self._c_reset()
 
     def output_dependencies(self) -> dict[int, tuple[int, ...]]:
         return {0: (0, 2), 1: (1, 3)}

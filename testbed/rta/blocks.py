@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from testbed.core.block import Port, PythonBlock
 from testbed.core.errors import ConfigurationError
 from testbed.native.cform import attach_c_engine
+from testbed.rta.cforms import guided_pilot_form
 from testbed.rta.engine import STATE_INPUTS, RTAConfig, RTAFilter
 from testbed.rta.model import G_FT, Shaper, shaper_step, wrap
 from testbed.rta.terrain import ElevationGrid, map_constants
@@ -48,6 +49,9 @@ class RTAFilterBlock(PythonBlock):
     compiled : {"auto", True, False}
     step_size : float, optional
     """
+
+    #: on the C engine its Python methods only memoize the C step: the master may step it from C
+    native_in_master = True
 
     def __init__(self, name: str, config: RTAConfig, *, compiled: bool | str = "auto",
                  step_size: float | None = None) -> None:
@@ -217,13 +221,18 @@ class GuidedPilotBlock(PythonBlock):
         aircraft and handed it back (its status back at 0 after an episode), the pilot stops his script and flies
         on wings level at the heading, holding the flight-path angle he was given back (level if it was a
         descent): the pilot of an Auto-GCAS recovery, awake again when the fly-up ends, climbing out.
+    compiled : {"auto", True, False}
+        Run the C form (:func:`testbed.rta.cforms.guided_pilot_form`, the same numbers) when a compiler is found.
     """
+
+    native_in_master = True
 
     def __init__(self, name: str, heading_deg: float = 0.0, altitude_ft: float | None = None,
                  t_push: float | None = None, gamma_deg: float = -30.0, bank_deg: float | None = None,
                  rate_deg: float = 10.0, bank_max_deg: float = 60.0, p_max: float = 1.0, k_chi: float = 0.3,
                  k_phi: float = 1.5, k_h: float = 0.8, gamma_lim_deg: float = 10.0, shaper: Shaper = _PILOT_STICK,
-                 aware: bool = False, k_gam: float = 1.5, step_size: float | None = None) -> None:
+                 aware: bool = False, k_gam: float = 1.5, compiled: bool | str = "auto",
+                 step_size: float | None = None) -> None:
         ins = _STATE_PORTS + ([("rta_status", "")] if aware else [])
         super().__init__(name, ins, [("n_cmd", ""), ("p_cmd", "rad/s")], feedthrough=True,
                          step_size=step_size)
@@ -239,12 +248,17 @@ class GuidedPilotBlock(PythonBlock):
         self.stick = _Smoothed(shaper)
         self._h0 = None
         self._step_h = step_size or 0.0
+        self.engine = attach_c_engine(self, lambda: guided_pilot_form(self), compiled, f"pilot {name!r}")
 
     def initialize(self, t0: float) -> None:
         self.stick.reset()
         self._h0 = None
         self._seen = False      # the filter has acted
         self._back = None       # (flight-path angle, heading) handed back
+        if self.engine.engine == "c":
+            self._c_reset()
+            k = self._c_engine.form.h_offset
+            self._c_io[k - 2], self._c_io[k] = t0, self._step_h  # the pilot's clock: t0 + k h
 
     def outputs_at(self, t, u):
         h, V, gam, chi, phi = u[2], max(u[3], 100.0), u[4], u[5], u[6]

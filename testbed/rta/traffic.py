@@ -74,7 +74,9 @@ import numpy as np
 
 from testbed.core.block import Port, PythonBlock
 from testbed.core.errors import ConfigurationError
+from testbed.native.cform import attach_c_engine
 from testbed.rta.blocks import RTAFilterBlock
+from testbed.rta.cforms import link_form, separation_form
 from testbed.rta.engine import STATE_INPUTS, TRAFFIC_FIELDS
 from testbed.rta.terrain import map_constants
 
@@ -114,10 +116,15 @@ class TrafficLinkBlock(PythonBlock):
         Sampling period [s] (> 0).
     latency : float
         Delivery delay [s] (>= 0).
+    compiled : {"auto", True, False}
+        Run the C form (:func:`testbed.rta.cforms.link_form`, the same numbers) when a compiler is found; its clock
+        is ``t0 + k h``, the master's time for a block stepped at every communication point.
     """
 
+    native_in_master = True
+
     def __init__(self, name: str, aircraft: Sequence[str], period: float = 0.1, latency: float = 0.1,
-                 step_size: float | None = None) -> None:
+                 compiled: bool | str = "auto", step_size: float | None = None) -> None:
         aircraft = list(aircraft)
         if len(aircraft) < 2 or len(set(aircraft)) != len(aircraft):
             raise ConfigurationError(f"traffic link {name!r}: need at least 2 distinct aircraft names, got "
@@ -135,6 +142,11 @@ class TrafficLinkBlock(PythonBlock):
         self.aircraft, self.period, self.latency = aircraft, float(period), float(latency)
         self._nf = nf
         self._state_in = [i * (nf + 2) + k for i in range(len(aircraft)) for k in range(nf)]
+        self._step_h = step_size or 0.0
+        self.engine = attach_c_engine(self, lambda: link_form(self), compiled, f"traffic link {name!r}")
+
+    def setup(self, ctx) -> None:
+        self._step_h = ctx.step_size
 
     def output_dependencies(self) -> dict[int, tuple[int, ...]]:
         # the record's state and age follow the state inputs at once; its intent element is always an earlier sample
@@ -153,6 +165,10 @@ class TrafficLinkBlock(PythonBlock):
         self._intent = [-1.0] * len(self.aircraft)
         self._sampled_at: float | None = None
         self._last: tuple[float, list[float]] | None = None
+        if self.engine.engine == "c":
+            self._c_reset()
+            form = self._c_engine.form
+            self._c_io[form.outputs[-1].offset + 2], self._c_io[form.h_offset] = t0, self._step_h
 
     def outputs_at(self, t, u):
         if self._last is not None and self._last[0] == t:
@@ -242,10 +258,14 @@ class SeparationMonitorBlock(PythonBlock):
     aircraft : sequence of str
     lat0, lon0 : float
         Map origin [deg].
+    compiled : {"auto", True, False}
+        Run the C form (:func:`testbed.rta.cforms.separation_form`, the same numbers) when a compiler is found.
     """
 
+    native_in_master = True
+
     def __init__(self, name: str, aircraft: Sequence[str], lat0: float = 0.0, lon0: float = 0.0,
-                 step_size: float | None = None) -> None:
+                 compiled: bool | str = "auto", step_size: float | None = None) -> None:
         aircraft = list(aircraft)
         if len(aircraft) < 2 or len(set(aircraft)) != len(aircraft):
             raise ConfigurationError(f"separation monitor {name!r}: need at least 2 distinct aircraft names, got "
@@ -257,19 +277,22 @@ class SeparationMonitorBlock(PythonBlock):
         super().__init__(name, ins, outs, feedthrough=True, step_size=step_size)
         self.aircraft = aircraft
         self._map = map_constants(lat0, lon0)
+        self.engine = attach_c_engine(self, lambda: separation_form(self), compiled, f"separation monitor {name!r}")
 
     def outputs_at(self, t, u):
         lat0, lon0, kn, ke = self._map
         pos = [((u[3 * i] - lat0) * kn / FT, (u[3 * i + 1] - lon0) * ke / FT, u[3 * i + 2])
                for i in range(len(self.aircraft))]
         ds, dmin, hmin, vmin = [], math.inf, math.inf, 0.0
+        sqrt = math.sqrt  # not math.hypot: its rounding differs from C's, and the C form must give the same numbers
         for i, j in self.pairs:
             a, b = pos[i], pos[j]
-            dh = math.hypot(a[0] - b[0], a[1] - b[1])
-            d = math.hypot(dh, a[2] - b[2])
+            dn, de, dz = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+            dh = sqrt(dn * dn + de * de)
+            d = sqrt(dn * dn + de * de + dz * dz)
             ds.append(d)
             if d < dmin:
-                dmin, vmin = d, abs(a[2] - b[2])
+                dmin, vmin = d, abs(dz)
             hmin = min(hmin, dh)
         return [dmin, hmin, vmin] + ds
 

@@ -470,8 +470,11 @@ class F16InnerLoopConfig(BlockConfigBase):
     k_r: float = Field(1.0, description="Roll-rate gain [s/rad].")
     k_ff: float = Field(0.0, description="Roll-rate feedforward [s/rad] (0.318: the F-16 FLCS's stick scaling, so "
                                          "that the roll rate follows p_cmd).")
+    compiled: bool | Literal["auto"] = Field("auto", description="C engine (the same numbers as the Python one): "
+                                                               "true, false or 'auto'.")
 
     def build(self, name: str, ctx: BuildContext):
         from testbed.predictive.blocks import F16InnerLoopBlock
 
-        return F16InnerLoopBlock(name, self.k_p, self.k_i, self.k_r, self.k_ff, step_size=self.step_size)
+        return F16InnerLoopBlock(name, self.k_p, self.k_i, self.k_r, self.k_ff, compiled=self.compiled,
+                                 step_size=self.step_size)

@@ -227,6 +227,8 @@ class GuidedPilotConfig(BlockConfigBase):
                                            "handed it back, the pilot flies on wings level holding the flight-path "
                                            "angle he got back, level at least (the awake pilot after an "
                                            "Auto-GCAS fly-up, climbing out).")
+    compiled: bool | Literal["auto"] = Field("auto", description="C engine (the same numbers as the Python one): "
+                                                               "true, false or 'auto'.")
 
     def build(self, name: str, ctx: BuildContext):
         from testbed.rta.blocks import GuidedPilotBlock
@@ -234,7 +236,7 @@ class GuidedPilotConfig(BlockConfigBase):
         return GuidedPilotBlock(name, self.heading_deg, self.altitude_ft, self.t_push, self.gamma_deg,
                                 self.bank_deg if self.hold_bank else None,
                                 self.rate_deg, self.bank_max_deg, self.p_max, aware=self.aware,
-                                k_gam=self.k_gam, step_size=self.step_size)
+                                k_gam=self.k_gam, compiled=self.compiled, step_size=self.step_size)
 
 
 @register

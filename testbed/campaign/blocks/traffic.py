@@ -122,11 +122,14 @@ class TrafficLinkConfig(BlockConfigBase):
     aircraft: list[str] = Field(min_length=2, description="Aircraft names (port prefixes).")
     period: float = Field(0.1, gt=0, description="Sampling period of each aircraft's state [s].")
     latency: float = Field(0.1, ge=0, description="Delivery delay of a sample [s] (rounded up to the step).")
+    compiled: bool | Literal["auto"] = Field("auto", description="C engine (the same numbers as the Python one): "
+                                                               "true, false or 'auto'.")
 
     def build(self, name: str, ctx: BuildContext):
         from testbed.rta.traffic import TrafficLinkBlock
 
-        return TrafficLinkBlock(name, self.aircraft, self.period, self.latency, step_size=self.step_size)
+        return TrafficLinkBlock(name, self.aircraft, self.period, self.latency, compiled=self.compiled,
+                                step_size=self.step_size)
 
 
 @register
@@ -138,11 +141,13 @@ class SeparationMonitorConfig(BlockConfigBase):
     aircraft: list[str] = Field(min_length=2, description="Aircraft names (port prefixes).")
     encounter: str = Field("", description="Label of the encounter (a swept parameter names the geometry of each run "
                                            "in summary.csv; not used by the block).")
+    compiled: bool | Literal["auto"] = Field("auto", description="C engine (the same numbers as the Python one): "
+                                                               "true, false or 'auto'.")
 
     def build(self, name: str, ctx: BuildContext):
         from testbed.rta.traffic import SeparationMonitorBlock
 
-        return SeparationMonitorBlock(name, self.aircraft, step_size=self.step_size)
+        return SeparationMonitorBlock(name, self.aircraft, compiled=self.compiled, step_size=self.step_size)
 
 
 __all__ = ["RTACollisionConfig", "SeparationMonitorConfig", "TrafficLinkConfig"]

@@ -16,6 +16,8 @@
  *   Rk4(sig, fns, comp, x, n, on_error, keep[, events])  obj(t, h)   -> int flags (Model Exchange)
  *   IoCall(fn, io, n_io, n_in, out_off, n_out, keep) obj(values)     -> list of float
  *                                                    obj()           -> int (fn's return)
+ *   BusProgram(bus, fns, ios, code, keep)           obj()           -> -1, or the failing call's tag
+ *                                                    obj(h)          -> the same, h written first (advance)
  *
  * sig 2: fmi2SetReal / fmi2GetReal / fmi2DoStep; sig 3: fmi3SetFloat64 /
  * fmi3GetFloat64 / fmi3DoStep.  fn, comp and io are addresses (int).  When the
@@ -707,6 +709,191 @@ static PyTypeObject IoCall_Type = {
     .tp_new = io_new,
 };
 
+/* ---- a run of C-form blocks on the master's bus --------------------------- */
+
+/* A program of four-integer instructions over the master's bus (a Python list of floats) and the io buffers of
+ * C-form blocks, run in one call instead of one Python operation per connection:
+ *   P_SET  io off slot  ->  ios[io][off] = bus[slot]
+ *   P_GET  io off slot  ->  bus[slot] = ios[io][off]
+ *   P_CALL fn io tag    ->  rc = fns[fn](ios[io]); rc != 0 ends the program and returns tag
+ *   P_STEP fn io hoff   ->  ios[io][hoff] = h; the same call and check, the tag in the next instruction's last slot
+ * The bus never changes length during a run (the master assigns slices of equal length); its length is checked
+ * against the largest slot on every call all the same, since a shorter list would be written out of bounds. */
+enum { P_SET, P_GET, P_CALL, P_STEP };
+
+typedef struct {
+    PyObject_HEAD
+    vectorcallfunc vectorcall;
+    PyObject *bus;
+    Py_ssize_t n_code, max_slot, n_fns, n_ios;
+    long long *code;
+    io_t *fns;
+    double **ios;
+    PyObject *keep;
+} BusProgram;
+
+static void bp_dealloc(BusProgram *self) {
+    Py_XDECREF(self->bus);
+    Py_XDECREF(self->keep);
+    PyMem_Free(self->code);
+    PyMem_Free(self->fns);
+    PyMem_Free(self->ios);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *bp_call(PyObject *obj, PyObject *const *args, size_t nargsf, PyObject *kwnames) {
+    BusProgram *self = (BusProgram *)obj;
+    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
+    double h = 0.0;
+    if (nargs > 1 || kwnames != NULL) {
+        PyErr_SetString(PyExc_TypeError, "a bus program takes the step h or nothing");
+        return NULL;
+    }
+    if (nargs == 1) {
+        h = PyFloat_AsDouble(args[0]);
+        if (h == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    PyObject *bus = self->bus;
+    if (PyList_GET_SIZE(bus) <= self->max_slot) {
+        PyErr_Format(PyExc_RuntimeError, "the bus has %zd values, the program addresses slot %zd",
+                     PyList_GET_SIZE(bus), self->max_slot);
+        return NULL;
+    }
+    PyObject **items = ((PyListObject *)bus)->ob_item;
+    const long long *c = self->code, *end = self->code + 4 * self->n_code;
+    for (; c < end; c += 4) {
+        switch (c[0]) {
+        case P_SET: {
+            PyObject *it = items[c[3]];
+            double v = PyFloat_CheckExact(it) ? PyFloat_AS_DOUBLE(it) : PyFloat_AsDouble(it);
+            if (v == -1.0 && PyErr_Occurred()) return NULL;
+            self->ios[c[1]][c[2]] = v;
+            break;
+        }
+        case P_GET: {
+            PyObject *f = PyFloat_FromDouble(self->ios[c[1]][c[2]]);
+            if (f == NULL) return NULL;
+            PyObject *old = items[c[3]];
+            items[c[3]] = f;
+            Py_DECREF(old);
+            break;
+        }
+        case P_CALL:
+            if (self->fns[c[1]](self->ios[c[2]]) != 0) return PyLong_FromLongLong(c[3]);
+            break;
+        case P_STEP:
+            self->ios[c[2]][c[3]] = h;
+            if (self->fns[c[1]](self->ios[c[2]]) != 0) return PyLong_FromLongLong(c[7]);
+            c += 4; /* the tag instruction */
+            break;
+        }
+    }
+    return PyLong_FromLong(-1);
+}
+
+static PyObject *bp_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
+    (void)args; (void)kw;
+    BusProgram *self = (BusProgram *)type->tp_alloc(type, 0);
+    if (self != NULL) self->vectorcall = bp_call;
+    return (PyObject *)self;
+}
+
+static int read_addresses(PyObject *seq_in, void ***dst, Py_ssize_t *n, const char *what) {
+    PyObject *seq = PySequence_Fast(seq_in, "expected a sequence of addresses");
+    if (seq == NULL) return -1;
+    *n = PySequence_Fast_GET_SIZE(seq);
+    *dst = PyMem_Calloc(*n ? *n : 1, sizeof(void *));
+    if (*dst == NULL) {
+        Py_DECREF(seq);
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < *n; ++i) {
+        if (((*dst)[i] = address(PySequence_Fast_GET_ITEM(seq, i), what)) == NULL) {
+            Py_DECREF(seq);
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+static int bp_init(BusProgram *self, PyObject *args, PyObject *kw) {
+    PyObject *bus, *fns, *ios, *code, *keep;
+    (void)kw;
+    if (!PyArg_ParseTuple(args, "O!OOOO", &PyList_Type, &bus, &fns, &ios, &code, &keep)) return -1;
+    if (read_addresses(fns, (void ***)&self->fns, &self->n_fns, "fn") < 0) return -1;
+    if (read_addresses(ios, (void ***)&self->ios, &self->n_ios, "io") < 0) return -1;
+    PyObject *seq = PySequence_Fast(code, "code must be a sequence of integers");
+    if (seq == NULL) return -1;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n % 4 != 0) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "code has %zd integers, not a multiple of 4", n);
+        return -1;
+    }
+    self->n_code = n / 4;
+    self->code = PyMem_Calloc(n ? n : 1, sizeof(long long));
+    if (self->code == NULL) {
+        Py_DECREF(seq);
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < n; ++i) {
+        self->code[i] = PyLong_AsLongLong(PySequence_Fast_GET_ITEM(seq, i));
+        if (self->code[i] == -1 && PyErr_Occurred()) {
+            Py_DECREF(seq);
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    self->max_slot = -1;
+    for (Py_ssize_t k = 0; k < self->n_code; ++k) {
+        long long *c = self->code + 4 * k;
+        int bad;
+        switch (c[0]) {
+        case P_SET: case P_GET:
+            bad = c[1] < 0 || c[1] >= self->n_ios || c[2] < 0 || c[3] < 0;
+            if (c[3] > self->max_slot) self->max_slot = c[3];
+            break;
+        case P_CALL:
+            bad = c[1] < 0 || c[1] >= self->n_fns || c[2] < 0 || c[2] >= self->n_ios;
+            break;
+        case P_STEP:
+            bad = c[1] < 0 || c[1] >= self->n_fns || c[2] < 0 || c[2] >= self->n_ios || c[3] < 0
+                  || k + 1 >= self->n_code;
+            ++k; /* its tag */
+            break;
+        default:
+            bad = 1;
+        }
+        if (bad) {
+            PyErr_Format(PyExc_ValueError, "instruction %zd (%lld %lld %lld %lld) is not valid", k, c[0], c[1],
+                         c[2], c[3]);
+            return -1;
+        }
+    }
+    Py_INCREF(bus);
+    Py_XSETREF(self->bus, bus);
+    Py_INCREF(keep);
+    Py_XSETREF(self->keep, keep);
+    return 0;
+}
+
+static PyTypeObject BusProgram_Type = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "testbed_fastcall.BusProgram",
+    .tp_basicsize = sizeof(BusProgram),
+    .tp_dealloc = (destructor)bp_dealloc,
+    .tp_vectorcall_offset = offsetof(BusProgram, vectorcall),
+    .tp_call = PyVectorcall_Call,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_VECTORCALL,
+    .tp_doc = "Copies between the master's bus and C-form buffers and calls of their steps: obj() or obj(h) -> "
+              "-1, or the tag of the call that failed.",
+    .tp_init = (initproc)bp_init,
+    .tp_new = bp_new,
+};
+
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "testbed_fastcall", "Prepared C calls for the step loop.", -1, NULL,
     NULL, NULL, NULL, NULL,
@@ -714,11 +901,11 @@ static struct PyModuleDef module = {
 
 PyMODINIT_FUNC PyInit_testbed_fastcall(void) {
     PyTypeObject *types[] = {&RealSetter_Type, &RealGetter_Type, &TypedSetter_Type, &TypedGetter_Type,
-                             &Stepper_Type, &Rk4_Type, &IoCall_Type};
-    const char *names[] = {"RealSetter", "RealGetter", "TypedSetter", "TypedGetter", "Stepper", "Rk4", "IoCall"};
+                             &Stepper_Type, &Rk4_Type, &IoCall_Type, &BusProgram_Type};
+    const char *names[] = {"RealSetter", "RealGetter", "TypedSetter", "TypedGetter", "Stepper", "Rk4", "IoCall", "BusProgram"};
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
-    for (int i = 0; i < 7; ++i) {
+    for (int i = 0; i < 8; ++i) {
         if (PyType_Ready(types[i]) < 0 || PyModule_AddObjectRef(m, names[i], (PyObject *)types[i]) < 0) {
             Py_DECREF(m);
             return NULL;
