@@ -216,7 +216,10 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
 
     * ``collision_<n>_realtime_factor``: as ``campaigns/f16_collision_ring.toml`` flies it (120 Hz, the filters
       predicting once per data-link delivery, ``predict_every = 12``: the clearances held for 0.1 s, the blending and
-      the command at every step), with the filters' in-C step time and share of the wall time;
+      the command at every step), with the filters' in-C step time and share of the wall time; every block but
+      JSBSim runs on its C form and the master steps them from C (:mod:`testbed.core.native_plan`);
+    * ``..._python_master_...``: the same diagram with every block on its Python accessors (``Simulator(native =
+      False)``, the C forms called one by one), and ``collision_<n>_native_speedup``, the ratio of the two;
     * ``..._predict_every_step_...``: the filters predicting at every step, with that run's separation and
       infeasible steps;
     * ``..._bypassed_...``: every filter bypassed (JSBSim, pilots, inner loops, link and master alone);
@@ -235,21 +238,24 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     from testbed.core.simulator import Simulator
 
     out, paths = {}, {}
-    runs = (("", {"predict_every": 12}, 120), ("_predict_every_step", {"predict_every": 1}, 120),
-            ("_bypassed", {"bypass": True}, 120), ("_60hz", {"predict_every": 6}, 60))
+    runs = (("", {"predict_every": 12}, 120), ("_python_master", {"predict_every": 12}, 120),
+            ("_predict_every_step", {"predict_every": 1}, 120), ("_bypassed", {"bypass": True}, 120),
+            ("_60hz", {"predict_every": 6}, 60))
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         names = [f"a{i + 1}" for i in range(n)]
         for key, fields, hz in runs:
             d, h = _build(_ring_campaign(n, stop, fields, hz), Path(tmp) / f"collision{key}.json")
-            sim = Simulator(d, step_size=h)
+            sim = Simulator(d, step_size=h, native=key != "_python_master")
             t0 = time.perf_counter()
             res = sim.run(stop)
             wall = time.perf_counter() - t0
             p = f"collision_{n}{key}"
             out[f"{p}_realtime_factor"] = stop / wall
             out[f"{p}_min_separation_ft"] = float(np.min(res["sep.min"]))
-            if key == "_bypassed":
+            if key == "":
+                out[f"collision_{n}_blocks_stepped_from_c"] = len(sim.native_blocks)
+            if key in ("_bypassed", "_python_master"):
                 continue
             out[f"{p}_infeasible_steps"] = int(sum(np.sum(res[f"ca_{a}.status"] == 2) for a in names))
             paths[key] = _positions_ft(res, names, hz // 10)
@@ -267,6 +273,8 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
         t0 = time.perf_counter()
         Simulator(d, step_size=h).run(stop)
         out[f"collision_{n}_jsbsim_only_realtime_factor"] = stop / (time.perf_counter() - t0)
+    out[f"collision_{n}_native_speedup"] = (out[f"collision_{n}_realtime_factor"]
+                                            / out[f"collision_{n}_python_master_realtime_factor"])
     a, b = paths[""], paths["_60hz"]
     m = min(a.shape[2], b.shape[2])
     out[f"collision_{n}_60hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
