@@ -23,7 +23,6 @@ function of the buffer, so evaluating it again with the same inputs gives the sa
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
 
 from testbed.core.block import PythonBlock
 from testbed.core.errors import SimulationError
@@ -67,39 +66,70 @@ def native_blocks(sim) -> dict:
     return out
 
 
-@dataclass
 class Builder:
-    """The shared tables of every program of one run: functions, buffers, call tags."""
+    """Builds the programs of one run; every program shares its tables of functions, buffers and call tags.
 
-    natives: dict
-    blocks: dict = field(default_factory=dict)
-    fns: list[int] = field(default_factory=list)
-    ios: list[int] = field(default_factory=list)
-    tags: list[tuple[str, str]] = field(default_factory=list)
+    Parameters
+    ----------
+    natives : dict
+        ``name -> NativeIO`` of the blocks on the C path (:func:`native_blocks`).
+    blocks : dict
+        ``name -> Block`` of the same blocks.
+    """
 
-    def fn(self, addr: int) -> int:
-        if addr not in self.fns:
-            self.fns.append(addr)
-        return self.fns.index(addr)
+    def __init__(self, natives: dict, blocks: dict) -> None:
+        self.natives, self.blocks = natives, blocks
+        self._fns: list[int] = []
+        self._ios: list[int] = []
+        self._tags: list[tuple[str, str]] = []
 
-    def io(self, name: str) -> int:
+    def _fn(self, addr: int) -> int:
+        if addr not in self._fns:
+            self._fns.append(addr)
+        return self._fns.index(addr)
+
+    def _io(self, name: str) -> int:
         addr = self.natives[name].io
-        if addr not in self.ios:
-            self.ios.append(addr)
-        return self.ios.index(addr)
+        if addr not in self._ios:
+            self._ios.append(addr)
+        return self._ios.index(addr)
 
-    def tag(self, name: str, what: str) -> int:
-        self.tags.append((name, what))
-        return len(self.tags) - 1
+    def _tag(self, name: str, what: str) -> int:
+        self._tags.append((name, what))
+        return len(self._tags) - 1
 
-    def program(self, bus: list, code: list[int]):
+    def _program(self, bus: list, code: list[int]):
         from testbed.native import fastcall
 
         keep = tuple(n.keep for n in self.natives.values())
-        return fastcall.load().BusProgram(bus, tuple(self.fns), tuple(self.ios), code, keep)
+        return fastcall.load().BusProgram(bus, tuple(self._fns), tuple(self._ios), code, keep)
+
+    def _set(self, name: str, which, slots) -> list[int]:
+        """SET instructions: the inputs ``which`` of ``name`` from the bus ``slots``."""
+        blk, io = self.blocks[name], self._io(name)
+        code = []
+        for pos, slot in zip(_positions(blk.inputs, blk.input_offsets, which), slots):
+            code += [P_SET, io, pos, slot]
+        return code
+
+    def _get(self, name: str, which, slots, evaluate: bool) -> list[int]:
+        """(A CALL of ``tbx_eval`` when ``evaluate``, then) GET instructions: the outputs ``which`` to ``slots``."""
+        blk, nat, io = self.blocks[name], self.natives[name], self._io(name)
+        code = [P_CALL, self._fn(nat.eval_fn), io, self._tag(name, "tbx_eval")] if evaluate else []
+        for pos, slot in zip(_positions(blk.outputs, blk.output_offsets, which), slots):
+            code += [P_GET, io, nat.out_offset + pos, slot]
+        return code
+
+    def _step(self, name: str) -> list[int]:
+        """A STEP of ``tbx_advance`` (the step written first) and its tag; nothing for a stateless form."""
+        nat = self.natives[name]
+        if not nat.stateful:
+            return []
+        return [P_STEP, self._fn(nat.advance_fn), self._io(name), nat.h_offset, 0, 0, 0,
+                self._tag(name, "tbx_advance")]
 
     def _fail(self, r: int, t: float):
-        name, what = self.tags[r]
+        name, what = self._tags[r]
         return SimulationError(f"the C step ({what}) of block {name!r} failed", block=name, time=t)
 
     def merge(self, active: list, bus: list, owner: dict, op_kind: dict) -> list:
@@ -124,19 +154,18 @@ class Builder:
                 continue
             kind, which, slots = op
             first = first or name
-            blk = self.blocks[name]
             if kind == "in":
-                code += input_code(self, name, blk, which, slots)
+                code += self._set(name, which, slots)
                 dirty.add(name)
             else:
-                code += output_code(self, name, blk, which, slots, name in dirty)
+                code += self._get(name, which, slots, name in dirty)
                 dirty.discard(name)
         if code:
             ops.append(self._op(code, bus, first, owner, op_kind))
         return ops
 
     def _op(self, code, bus, first, owner, op_kind):
-        program, fail = self.program(bus, code), self._fail
+        program, fail = self._program(bus, code), self._fail
 
         def op(t: float) -> None:
             r = program()
@@ -160,10 +189,10 @@ class Builder:
         """
         out = []
         for h in dict.fromkeys(h for _, h in native_steps):
-            code = [c for name, hb in native_steps if hb == h for c in step_code(self, name)]
+            code = [c for name, hb in native_steps if hb == h for c in self._step(name)]
             if not code:
                 continue
-            program = self.program(bus, code)
+            program = self._program(bus, code)
 
             def step(t: float, h: float, program=program, fail=self._fail) -> None:
                 r = program(h)
@@ -173,41 +202,21 @@ class Builder:
             out.append((step, h, 1))
         return out
 
-    def inputs(self, natives: dict, slots: dict, bus: list) -> None:
-        """Write every input of the C-form blocks from the bus into their buffers (after ``initialize``)."""
+    def inputs(self, slots: dict, bus: list) -> None:
+        """Write every input of the C-path blocks from the bus into their buffers (after their ``initialize``).
+
+        Parameters
+        ----------
+        slots : dict
+            ``name -> bus slots`` of every input value of each block, in input-value order.
+        bus : list of float
+            The master's bus.
+        """
         code = []
-        for name in natives:
-            blk = self.blocks[name]
-            code += input_code(self, name, blk, tuple(range(len(blk.inputs))), slots[name])
+        for name, blk in self.blocks.items():
+            code += self._set(name, tuple(range(len(blk.inputs))), slots[name])
         if code:
-            self.program(bus, code)()
-
-
-def input_code(b: Builder, name: str, blk, which, in_slots) -> list[int]:
-    """SET instructions: the inputs ``which`` of ``name`` from their bus slots ``in_slots``."""
-    io = b.io(name)
-    code = []
-    for pos, slot in zip(_positions(blk.inputs, blk.input_offsets, which), in_slots):
-        code += [P_SET, io, pos, slot]
-    return code
-
-
-def output_code(b: Builder, name: str, blk, which, out_slots, evaluate: bool) -> list[int]:
-    """(a CALL of ``tbx_eval`` when ``evaluate``, then) GET instructions: the outputs ``which`` to ``out_slots``."""
-    nat = b.natives[name]
-    io = b.io(name)
-    code = [P_CALL, b.fn(nat.eval_fn), io, b.tag(name, "tbx_eval")] if evaluate else []
-    for pos, slot in zip(_positions(blk.outputs, blk.output_offsets, which), out_slots):
-        code += [P_GET, io, nat.out_offset + pos, slot]
-    return code
-
-
-def step_code(b: Builder, name: str) -> list[int]:
-    """A STEP of ``tbx_advance`` (the step written first) and its tag; nothing for a stateless form."""
-    nat = b.natives[name]
-    if not nat.stateful:
-        return []
-    return [P_STEP, b.fn(nat.advance_fn), b.io(name), nat.h_offset, 0, 0, 0, b.tag(name, "tbx_advance")]
+            self._program(bus, code)()
 
 
 def _positions(ports, offsets, which) -> list[int]:

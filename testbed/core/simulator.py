@@ -372,8 +372,7 @@ class Simulator:
                 except TerminationRequested as req:
                     stopped[name] = req
             # the C-form blocks' buffers take every input value the Python copies just took
-            builder.inputs(natives, {n: self._slots(n, tuple(range(len(blocks[n].inputs))), "in") for n in natives},
-                           bus)
+            builder.inputs({n: self._slots(n, tuple(range(len(blocks[n].inputs))), "in") for n in natives}, bus)
         except SimulationError:
             self._terminate(started)
             raise
