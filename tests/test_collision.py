@@ -279,8 +279,10 @@ def test_campaign_file_is_what_the_generators_give():
 def test_ring_campaign_file_is_what_the_generators_give():
     cfg = tomllib.loads(RING.read_text())
     names = [f"a{i + 1}" for i in range(8)]
-    blocks, conns = collision_blocks(names, protocol="roundabout", filter_fields={"predict_every": 12})
+    blocks, conns = collision_blocks(names, protocol="roundabout", filter_fields={"predict_every": 6},
+                                     jsbsim_dt=1.0 / 60.0)
     assert cfg["connections"] == conns
+    assert cfg["simulation"]["rate_hz"] == 60
     assert {k: {f: v for f, v in b.items() if f not in ("ic", "heading_deg")} for k, b in cfg["blocks"].items()} == {
         k: {f: v for f, v in b.items() if f != "ic"} for k, b in blocks.items()}
     # the roundabout: one escape (a right turn) and every other aircraft predicted straight on, in every filter

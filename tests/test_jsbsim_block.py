@@ -341,3 +341,24 @@ def test_two_aircraft_in_one_diagram_keep_their_own_logs(tmp_path):
     assert "Cessna C-172" in b.log_text() and "F-16A" not in b.log_text()
     assert res["jet.position/h-sl-ft"][0] == pytest.approx(10000.0)
     assert res["cessna.position/h-sl-ft"][0] == pytest.approx(5000.0)
+
+
+def test_run_reports_off_gives_the_same_flight_without_the_reports(tmp_path):
+    import jsbsim
+
+    # a c172x pushed into the ground: JSBSim reports the gear contacts (INFO) only at a debug level above 0
+    ic = {"h-sl-ft": 300.0, "vc-kts": 100.0}
+    runs = {}
+    level = jsbsim.FGFDMExec(None).get_debug_level()
+    for reports in (True, False):
+        blk = JSBSimBlock("plant", "c172x", inputs=[ELEV], outputs=["position/h-agl-ft", "velocities/q-rad_sec"],
+                          ic=ic, run_reports=reports, stop_on_ground=True)
+        push = FunctionBlock("stick", [], ["e"], lambda t, u: (0.6,))
+        d = Diagram([push, blk])
+        d.connect("stick.e", f"plant.{ELEV}")
+        with pytest.raises(SimulationError, match="ground contact") as e:
+            Simulator(d, H, workdir=tmp_path / str(reports)).run(20.0)
+        runs[reports] = (e.value.result.data, blk.log_text())
+    np.testing.assert_array_equal(runs[True][0], runs[False][0])
+    assert "GEAR_CONTACT" in runs[True][1] and "GEAR_CONTACT" not in runs[False][1]
+    assert jsbsim.FGFDMExec(None).get_debug_level() == level  # restored after every step

@@ -167,6 +167,14 @@ class JSBSimBlock(Block):
         Keep the output directives of the model XML active (default False:
         ``disable_output()``; the c172x still creates its empty
         ``JSBout172B.csv``, in the run directory).
+    run_reports : bool
+        Keep JSBSim's run-time reports (default): its take-off and landing
+        reports, gear-contact changes and "crash detected" notices, INFO
+        messages in :attr:`log`.  False steps the model at JSBSim's debug
+        level 0 (restored after each step; the level is global to the
+        process): no such report, and about 10-15 % less time per F-16 step,
+        because JSBSim 1.3 opens an empty log record at every step otherwise
+        (measured on the 1.3.3 wheel).  Warnings and errors are unaffected.
 
     Attributes
     ----------
@@ -211,6 +219,7 @@ class JSBSimBlock(Block):
         use_aircraft_data: bool = True,
         jsbsim_output: bool = False,
         ic_file: str | Path | None = None,
+        run_reports: bool = True,
     ) -> None:
         label = f"JSBSim block {name!r} (aircraft {aircraft!r})"
         self._label = label
@@ -251,6 +260,7 @@ class JSBSimBlock(Block):
             raise ConfigurationError(f"{label}: floor_agl_ft must be finite, got {floor_agl_ft}")
         self.floor_agl_ft = floor_agl_ft
         self.stop_on_ground = stop_on_ground
+        self.run_reports = bool(run_reports)
         if step_size is not None:
             self._substeps(step_size, label)
 
@@ -618,6 +628,17 @@ class JSBSimBlock(Block):
                         f"h-agl = {agl():.2f} ft", block=self.name, time=t + (k + 1) * dt)
 
         checking = floor is not None or bool(contacts)
+        if not self.run_reports:
+            # JSBSim's debug level is one static of the library: set for this model's steps only
+            level, quiet_run = fdm.get_debug_level(), fdm.run
+            set_level = fdm.set_debug_level
+
+            def run() -> bool:
+                set_level(0)
+                try:
+                    return quiet_run()
+                finally:
+                    set_level(level)
         if n == 1 and not checking:
             def step(t: float, h: float) -> None:
                 router.sink = sink

@@ -405,7 +405,7 @@ ROUNDABOUT = {"cooperative": False, "h_on": 1500.0, "h_full": 750.0,
 
 def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: float = 0.1,
                      filter_fields: dict | None = None, pilot_fields: dict | None = None,
-                     protocol: str = "right_of_way") -> tuple[dict, list[str]]:
+                     protocol: str = "right_of_way", jsbsim_dt: float | None = None) -> tuple[dict, list[str]]:
     """The blocks and connections of a diagram of F-16s that avoid each other.
 
     Per aircraft ``a`` (``names``): the JSBSim F-16 ``a`` (trimmed, flown through the inner loops), its pilot
@@ -430,6 +430,8 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
         More fields of every pilot's table (kind ``guided_pilot``).
     protocol : {"right_of_way", "roundabout"}
         How the filters coordinate (module docstring); ``filter_fields`` override the protocol's fields.
+    jsbsim_dt : float, optional
+        JSBSim's integration step of every aircraft [s] (default: the block kind's, 1/120 s).
 
     Returns
     -------
@@ -444,10 +446,14 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
     n = len(names)
     for i, a in enumerate(names):
         others = names[:i] + names[i + 1:]
-        blocks[a] = {"kind": "jsbsim", "aircraft": "f16", "trim": "full",
+        # airborne throughout: JSBSim's take-off, landing and crash reports cannot occur (run_reports, 10-15 % of a
+        # step)
+        blocks[a] = {"kind": "jsbsim", "aircraft": "f16", "trim": "full", "run_reports": False,
                      "ic": {"ic/h-sl-ft": 10000.0, "ic/vt-kts": 450.0, "ic/psi-true-deg": 0.0,
                             "ic/lat-geod-deg": 0.0, "ic/long-gc-deg": 0.0},
                      "inputs": ["fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm"], "outputs": list(_JSBSIM_OUTPUTS)}
+        if jsbsim_dt is not None:
+            blocks[a]["dt"] = float(jsbsim_dt)
         blocks[f"pilot_{a}"] = {"kind": "guided_pilot", **(pilot_fields or {})}
         # right of way by order: the aircraft yields to those before it (predicts them straight on, escapes
         # alone) and relies on the broadcast escapes of those after it

@@ -214,21 +214,26 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     :func:`testbed.rta.traffic.ring_ics` (all converging on the centre, 15 000 ft away, at 450 kt: the conflict
     at 17-20 s) with the roundabout protocol, ``stop`` seconds.
 
-    * ``collision_<n>_realtime_factor``: as ``campaigns/f16_collision_ring.toml`` flies it (120 Hz, the filters
-      predicting once per data-link delivery, ``predict_every = 12``: the clearances held for 0.1 s, the blending and
-      the command at every step), with the filters' in-C step time and share of the wall time; every block but
-      JSBSim runs on its C form and the master steps them from C (:mod:`testbed.core.native_plan`);
+    A ``..._realtime_factor`` is simulated time over the wall time of the master's step loop; its
+    ``..._end_to_end_realtime_factor`` counts the whole ``Simulator.run`` (the ``n`` JSBSim models loaded and
+    trimmed, about 20 ms each, and the result assembled as well).
+
+    * ``collision_<n>_realtime_factor``: as ``campaigns/f16_collision_ring.toml`` flies it (JSBSim and the diagram
+      at 60 Hz, the filters predicting once per data-link delivery, ``predict_every = 6``: the clearances held for
+      0.1 s, the blending and the command at every step), with the filters' in-C step time and share of the wall
+      time; every block but JSBSim runs on its C form and the master steps them from C
+      (:mod:`testbed.core.native_plan`);
     * ``..._python_master_...``: the same diagram with every block on its Python accessors (``Simulator(native =
       False)``, the C forms called one by one), and ``collision_<n>_native_speedup``, the ratio of the two;
+    * ``..._120hz_...``: JSBSim and the diagram at 120 Hz (``predict_every = 12``), with the largest distance
+      between its paths and those of the 60 Hz run (the integration-rate cost);
     * ``..._predict_every_step_...``: the filters predicting at every step, with that run's separation and
       infeasible steps;
     * ``..._bypassed_...``: every filter bypassed (JSBSim, pilots, inner loops, link and master alone);
-    * ``..._60hz_...``: JSBSim and the whole diagram at 60 Hz (``predict_every = 6``), with the largest distance
-      between its paths and those of the 120 Hz run with the same prediction rate (the integration-rate cost);
-    * ``..._jsbsim_only_...``: the ``n`` F-16s alone in the master (their sticks held at 0, every output recorded):
-      the ceiling of any diagram of ``n`` JSBSim F-16s at 120 Hz on this machine;
-    * ``jsbsim_f16_step_us``: one bare JSBSim F-16 step (one instance, hot in cache), and the share of the wall
-      time ``n`` of them would take.
+    * ``..._jsbsim_only_...`` and ``..._jsbsim_only_120hz_...``: the ``n`` F-16s alone in the master (their sticks
+      held at 0, every output recorded): the ceiling of any diagram of ``n`` JSBSim F-16s on this machine;
+    * ``jsbsim_f16_step_us``: one bare JSBSim F-16 step (one instance, hot in cache), and the share of the step
+      loop's wall time at 60 Hz ``n`` of them would take.
     """
     import tempfile
     from pathlib import Path
@@ -238,9 +243,9 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     from testbed.core.simulator import Simulator
 
     out, paths = {}, {}
-    runs = (("", {"predict_every": 12}, 120), ("_python_master", {"predict_every": 12}, 120),
-            ("_predict_every_step", {"predict_every": 1}, 120), ("_bypassed", {"bypass": True}, 120),
-            ("_60hz", {"predict_every": 6}, 60))
+    runs = (("", {"predict_every": 6}, 60), ("_python_master", {"predict_every": 6}, 60),
+            ("_120hz", {"predict_every": 12}, 120), ("_predict_every_step", {"predict_every": 1}, 60),
+            ("_bypassed", {"bypass": True}, 60))
     with tempfile.TemporaryDirectory() as tmp, warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         names = [f"a{i + 1}" for i in range(n)]
@@ -251,48 +256,49 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
             res = sim.run(stop)
             wall = time.perf_counter() - t0
             p = f"collision_{n}{key}"
-            out[f"{p}_realtime_factor"] = stop / wall
+            out[f"{p}_realtime_factor"] = stop / sim.timings["loop_s"]
+            out[f"{p}_end_to_end_realtime_factor"] = stop / wall
             out[f"{p}_min_separation_ft"] = float(np.min(res["sep.min"]))
             if key == "":
                 out[f"collision_{n}_blocks_stepped_from_c"] = len(sim.native_blocks)
+                solve = np.concatenate([res[f"ca_{a}.solve_time"] for a in names])
+                out[f"collision_{n}_filter_step_us_median"] = float(np.median(solve) * 1e6)
+                out[f"collision_{n}_filter_step_us_mean"] = float(np.mean(solve) * 1e6)
+                out[f"collision_{n}_filter_share_of_loop"] = float(np.sum(solve)) / sim.timings["loop_s"]
+                out[f"collision_{n}_engine"] = d.blocks[f"ca_{names[0]}"].engine.engine
+                loop_60 = sim.timings["loop_s"]
             if key in ("_bypassed", "_python_master"):
                 continue
             out[f"{p}_infeasible_steps"] = int(sum(np.sum(res[f"ca_{a}.status"] == 2) for a in names))
             paths[key] = _positions_ft(res, names, hz // 10)
-            if key == "":
-                solve = np.concatenate([res[f"ca_{a}.solve_time"] for a in names])
-                out[f"collision_{n}_filter_step_us_median"] = float(np.median(solve) * 1e6)
-                out[f"collision_{n}_filter_step_us_mean"] = float(np.mean(solve) * 1e6)
-                out[f"collision_{n}_filter_share_of_wall"] = float(np.sum(solve)) / wall
-                out[f"collision_{n}_engine"] = d.blocks[f"ca_{names[0]}"].engine.engine
-        alone = _ring_campaign(n, stop, {})
-        alone["blocks"] = {a: alone["blocks"][a] | {"inputs": {"fcs/elevator-cmd-norm": 0.0,
-                                                               "fcs/aileron-cmd-norm": 0.0}} for a in names}
-        alone["connections"] = []
-        d, h = _build(alone, Path(tmp) / "alone.json")
-        t0 = time.perf_counter()
-        Simulator(d, step_size=h).run(stop)
-        out[f"collision_{n}_jsbsim_only_realtime_factor"] = stop / (time.perf_counter() - t0)
+        for key, hz in (("", 60), ("_120hz", 120)):
+            alone = _ring_campaign(n, stop, {}, hz)
+            alone["blocks"] = {a: alone["blocks"][a] | {"inputs": {"fcs/elevator-cmd-norm": 0.0,
+                                                                   "fcs/aileron-cmd-norm": 0.0}} for a in names}
+            alone["connections"] = []
+            d, h = _build(alone, Path(tmp) / f"alone{key}.json")
+            sim = Simulator(d, step_size=h)
+            sim.run(stop)
+            out[f"collision_{n}_jsbsim_only{key}_realtime_factor"] = stop / sim.timings["loop_s"]
     out[f"collision_{n}_native_speedup"] = (out[f"collision_{n}_realtime_factor"]
                                             / out[f"collision_{n}_python_master_realtime_factor"])
-    a, b = paths[""], paths["_60hz"]
+    a, b = paths[""], paths["_120hz"]
     m = min(a.shape[2], b.shape[2])
-    out[f"collision_{n}_60hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
-                                                                                     axis=1)))
+    out[f"collision_{n}_120hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
+                                                                                      axis=1)))
     fdm = jsbsim.FGFDMExec(None)
     fdm.set_debug_level(0)
     fdm.load_model("f16")
+    fdm.set_dt(1.0 / 60.0)
     for k, v in {"ic/h-sl-ft": 10000.0, "ic/vt-kts": 450.0}.items():
         fdm[k] = v
     fdm.run_ic()
     fdm["propulsion/set-running"] = -1
-    for _ in range(120):
+    for _ in range(60):
         fdm.run()
     t0 = time.perf_counter()
-    for _ in range(2400):
+    for _ in range(1800):
         fdm.run()
-    out["jsbsim_f16_step_us"] = (time.perf_counter() - t0) / 2400 * 1e6
-    out[f"collision_{n}_jsbsim_share_of_wall"] = (n * out["jsbsim_f16_step_us"] * 1e-6 * 120.0
-                                                  * out[f"collision_{n}_realtime_factor"])
+    out["jsbsim_f16_step_us"] = (time.perf_counter() - t0) / 1800 * 1e6
+    out[f"collision_{n}_jsbsim_share_of_loop"] = n * out["jsbsim_f16_step_us"] * 1e-6 * 60.0 * stop / loop_60
     return out
-

@@ -46,6 +46,10 @@ class JSBSimConfig(BlockConfigBase):
     floor_agl_ft: float | None = Field(None, description="Fail the run when the height above ground drops below "
                                                          "this [ft].")
     use_aircraft_data: bool = Field(True, description="Use aircraft/<name>/aircraft.toml (default ICs, trim mode).")
+    run_reports: bool = Field(True, description="Keep JSBSim's run-time reports in the block's log (take-off, "
+                                                "landing, gear contact, crash detected); false steps it at JSBSim's "
+                                                "debug level 0, 10-15 % faster per step (an airborne aircraft makes "
+                                                "no such report).")
 
     def build(self, name: str, ctx: BuildContext):
         from testbed.blocks.jsbsim_block import JSBSimBlock
@@ -53,7 +57,8 @@ class JSBSimConfig(BlockConfigBase):
         trim = None if self.trim == "none" else self.trim
         kw = dict(inputs=list(self.inputs), outputs=self.outputs, ic=self.ic, trim=trim, dt=self.dt,
                   step_size=self.step_size, properties=self.properties, stop_on_ground=self.stop_on_ground,
-                  floor_agl_ft=self.floor_agl_ft, use_aircraft_data=self.use_aircraft_data)
+                  floor_agl_ft=self.floor_agl_ft, use_aircraft_data=self.use_aircraft_data,
+                  run_reports=self.run_reports)
         if self.ic_file:
             p = Path(self.ic_file)
             own = not p.suffix and len(p.parts) == 1  # a name: the aircraft's own file
