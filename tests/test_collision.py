@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -285,11 +286,14 @@ def test_ring_campaign_file_is_what_the_generators_give():
     assert cfg["simulation"]["rate_hz"] == 60
     assert {k: {f: v for f, v in b.items() if f not in ("ic", "heading_deg")} for k, b in cfg["blocks"].items()} == {
         k: {f: v for f, v in b.items() if f != "ic"} for k, b in blocks.items()}
-    # the roundabout: one escape (a right turn) and every other aircraft predicted straight on, in every filter
+    # the roundabout: one escape (a right turn, climbing at 3 deg) and every other aircraft predicted straight on,
+    # in every filter
     for a in names:
         ca = cfg["blocks"][f"ca_{a}"]
-        assert ca["cooperative"] is False and [b["bank_deg"] for b in ca["backups"]] == [60.0]
-    z, draws = cfg["sweep"]["zip"], ring_draws(names, 16, 4)
+        assert ca["cooperative"] is False and [(b["bank_deg"], b["gamma_deg"]) for b in ca["backups"]] == [(60.0, 3.0)]
+    # every draw twice: all eight cooperating, then with a1 ignoring the others (its filter bypassed)
+    z, draws = cfg["sweep"]["zip"], ring_draws(names, 16, 4) * 2
+    assert z["ca_a1.bypass"] == [False] * 16 + [True] * 16
     for a in names:
         for f in ("ic/vt-kts", "ic/lat-geod-deg", "ic/long-gc-deg", "ic/h-sl-ft", "ic/psi-true-deg"):
             assert z[f"{a}.ic.{f}"] == [d[a][f] for d in draws], (a, f)
@@ -308,22 +312,35 @@ def _run_rows(cfg: dict, out: Path, workers: int) -> list[dict]:
 
 
 def test_roundabout_keeps_eight_aircraft_apart(tmp_path):
-    """Two draws of the eight-aircraft ring campaign, as shipped: every pair above the radius, every filter feasible,
-    and the unprotected ring (every filter bypassed) below it, so the criterion can fail."""
+    """Two runs of the eight-aircraft ring campaign, as shipped: a cooperative draw and the draw whose
+    non-cooperative intruder a level-turn escape could not avoid; every pair above the radius, every active filter
+    feasible.  The same intruder draw with level turns goes below the radius, and so does the unprotected ring
+    (every filter bypassed): the criterion can fail."""
     cfg = tomllib.loads(RING.read_text())
     z = cfg["sweep"]["zip"]
     for k in list(z):
-        z[k] = z[k][:2]
+        z[k] = [z[k][0], z[k][19]]
+    assert z["ca_a1.bypass"] == [False, True]
     rows = _run_rows(cfg, tmp_path / "ring_short", workers=2)
     assert [r["status"] for r in rows] == ["passed", "passed"], rows
-    assert all(float(r["min_separation"]) > 1000.0 for r in rows)
-    assert all(float(r[f"ca_a{i}.infeasible_fraction"]) == 0.0 for r in rows for i in range(1, 9))
+    assert float(rows[0]["min_separation"]) > 1000.0 and float(rows[1]["min_separation"]) > 500.0
+    assert all(float(r[f"ca_a{i}.infeasible_fraction"]) == 0.0 for r in rows for i in range(2, 9))
+    level = copy.deepcopy(cfg)
+    for i in range(1, 9):
+        level["blocks"][f"ca_a{i}"]["backups"] = [{"name": "right", "bank_deg": 60.0, "n_pull": 3.0,
+                                                   "hold_altitude": True}]
+    level["sweep"]["zip"] = {k: v[1:] for k, v in z.items()}
+    level["criteria"] = [c for c in level["criteria"] if c.get("filter") != "ca_a1"]
+    level["metrics"] = [m for m in level["metrics"] if m["name"] != "a1_episodes"]
+    level["report"]["plots"] = level["report"]["plots"][:1]  # a bypassed filter's margin is not an output
+    row = _run_rows(level, tmp_path / "level_turns", workers=1)[0]
+    assert row["status"] == "failed" and float(row["min_separation"]) < 500.0, row
     for i in range(1, 9):
         cfg["blocks"][f"ca_a{i}"]["bypass"] = True
     cfg["criteria"] = [c for c in cfg["criteria"] if c["kind"] != "filter_health"]
     cfg["metrics"] = [m for m in cfg["metrics"] if not m["name"].endswith("_episodes")]
     cfg["report"]["plots"] = cfg["report"]["plots"][:1]  # the filters' margins are not outputs of a bypassed one
-    cfg["sweep"]["zip"] = {k: v[:1] for k, v in z.items()}
+    cfg["sweep"]["zip"] = {k: v[:1] for k, v in z.items() if k != "ca_a1.bypass"}
     row = _run_rows(cfg, tmp_path / "unprotected", workers=1)[0]
     assert row["status"] == "failed" and float(row["min_separation"]) < 500.0, row
 

@@ -41,18 +41,22 @@ one step); two that each predicted the other straight on could choose the
 same vertical escape (measured: both climbing, 211 ft at the closest point).
 
 The roundabout (``protocol = "roundabout"`` of :func:`collision_blocks`, :data:`ROUNDABOUT`): the rules of the
-air instead of a ranking.  Every filter has one escape, a level turn to the right, and predicts every other
-aircraft straight on (no intent is used); so when many aircraft converge at once, every one that has to act turns
-the same way, and the converging tracks become a circulation round the point of conflict (as two aircraft meeting
-head-on both alter heading to the right).  The pairwise right-of-way protocol cannot do this: with eight aircraft
+air instead of a ranking.  Every filter has one escape, a turn to the right climbing at 3 deg, and predicts every
+other aircraft straight on (no intent is used); so when many aircraft converge at once, every one that has to act
+turns the same way, and the converging tracks become a circulation round the point of conflict (as two aircraft
+meeting head-on both alter heading to the right), which rises slowly out of the level of an aircraft that does not
+take part.  The pairwise right-of-way protocol cannot do this: with eight aircraft
 converging at once an aircraft's three escapes (either turn, a climb) all lead into some third aircraft's path
 (measured on the draws of ``campaigns/f16_collision_ring.toml``: infeasible steps in every draw, 2 of 4 below the
 radius, 444 and 473 ft).  Acting from a predicted margin of 1500 ft (escape alone under 750 ft) is what keeps the
 straight-on predictions of aircraft that are already turning feasible: with 500 / 250 ft, 4 of 8 draws had
 infeasible steps (5-131 per run, a filter whose right turn ran into the straight-on extrapolation of its turning
 neighbours), with 1000 / 500 ft one of 8.  It needs every aircraft to fly the same manoeuvre: a second escape (a
-climb) for every filter broke the circulation (6 of 8 draws below the radius), and an intruder that ignores the
-others and crosses the circulation was not avoided in 1 of 8 draws (346 ft).
+climb) for every filter broke the circulation (6 of 8 draws below the radius).  The climb in the turn is what
+lets the circulation get out of the way of an intruder that ignores the others and flies straight through it: with
+a level turn, 3 of 16 draws went below the radius (340 ft); climbing at 3 deg, none of 32 (least 541 ft), and the
+cooperative draws keep 0 infeasible steps; climbing at 5 or 7 deg, the cooperative draws had infeasible steps
+(1 and 3 of 16).
 
 Assumptions: the design model predicts each aircraft well enough for the
 blending margins (``h_full``); a cooperative aircraft flies the backup it
@@ -397,10 +401,11 @@ _PROPS = [(f, p) for f, _, p in STATE_INPUTS]
 _JSBSIM_OUTPUTS = [p for _, p in _PROPS] + ["velocities/vc-kts"]
 
 
-#: the filter fields of the roundabout protocol (module docstring): one escape, a level turn to the right, every
-#: other aircraft predicted straight on, the escape blended in from 1500 ft of predicted margin and alone under 750 ft
+#: the filter fields of the roundabout protocol (module docstring): one escape, a turn to the right climbing at 3 deg,
+#: every other aircraft predicted straight on, the escape blended in from 1500 ft of predicted margin and alone under
+#: 750 ft
 ROUNDABOUT = {"cooperative": False, "h_on": 1500.0, "h_full": 750.0,
-              "backups": [{"name": "right", "bank_deg": 60.0, "n_pull": 3.0, "hold_altitude": True}]}
+              "backups": [{"name": "right", "bank_deg": 60.0, "n_pull": 3.0, "gamma_deg": 3.0}]}
 
 
 def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: float = 0.1,
