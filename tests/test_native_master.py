@@ -73,8 +73,7 @@ def _drive(make, inputs, h: float, t0: float = 0.0):
 
         class Ctx:
             step_size = h
-        if hasattr(blk, "setup"):
-            blk.setup(Ctx)
+        blk.setup(Ctx)
         blk.initialize(t0)
         rows = []
         for k, u in enumerate(inputs):

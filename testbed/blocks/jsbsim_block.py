@@ -481,7 +481,7 @@ class JSBSimBlock(Block):
                        for nm in wow_props), default=0.0)
         except KeyError:
             return math.inf
-        return far / 12.0 + 50.0 if math.isfinite(far) else math.inf
+        return far / 12.0 + 50.0
 
     def _check_airborne(self, fdm, t0: float) -> None:
         touching = [n for n, node in self._contact_nodes(fdm) if node.get_double_value() != 0.0]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import os
 
-from testbed.core.block import PythonBlock
+from testbed.core.block import PythonBlock, _positions
 from testbed.core.errors import SimulationError
 
 # instruction codes of the extension's BusProgram
@@ -217,7 +217,3 @@ class Builder:
             code += self._set(name, tuple(range(len(blk.inputs))), slots[name])
         if code:
             self._program(bus, code)()
-
-
-def _positions(ports, offsets, which) -> list[int]:
-    return [offsets[i] + k for i in which for k in range(ports[i].size)]

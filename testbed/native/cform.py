@@ -427,9 +427,9 @@ def attach_c_engine(block, form_fn, compiled, owner: str) -> EngineInfo:
     block.outputs_at, block.update = outputs_at, update
     block._c_io, block._c_engine = io, eng
     block._c_reset = lambda: eng.reset(io)
-    addr = ctypes.cast
-    block._native = NativeIO(addr(eng._eval, ctypes.c_void_p).value, addr(eng._advance, ctypes.c_void_p).value,
-                             ctypes.addressof(io), nin, o, nout, form.h_offset, form.stateful, update, (eng, io))
+    block._native = NativeIO(ctypes.cast(eng._eval, ctypes.c_void_p).value,
+                             ctypes.cast(eng._advance, ctypes.c_void_p).value, ctypes.addressof(io), nin, o, nout,
+                             form.h_offset, form.stateful, update, (eng, io))
     return EngineInfo("c", "")
 
 

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from testbed.core.block import Port, PythonBlock
 from testbed.core.errors import ConfigurationError
 from testbed.native.cform import attach_c_engine
-from testbed.rta.cforms import guided_pilot_form
+from testbed.rta.cforms import guided_pilot_form, start_clock
 from testbed.rta.engine import STATE_INPUTS, RTAConfig, RTAFilter
 from testbed.rta.model import G_FT, Shaper, shaper_step, wrap
 from testbed.rta.terrain import ElevationGrid, map_constants
@@ -256,9 +256,7 @@ class GuidedPilotBlock(PythonBlock):
         self._seen = False      # the filter has acted
         self._back = None       # (flight-path angle, heading) handed back
         if self.engine.engine == "c":
-            self._c_reset()
-            k = self._c_engine.form.h_offset
-            self._c_io[k - 2], self._c_io[k] = t0, self._step_h  # the pilot's clock: t0 + k h
+            start_clock(self, t0, self._step_h)
 
     def outputs_at(self, t, u):
         h, V, gam, chi, phi = u[2], max(u[3], 100.0), u[4], u[5], u[6]

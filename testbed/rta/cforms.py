@@ -21,6 +21,26 @@ static double py_max(double a, double b) { return b > a ? b : a; }
 """
 
 
+def start_clock(blk, t0: float, h: float) -> None:
+    """Reset the C engine of ``blk`` (a pilot or a link on its C form) and start its clock ``t0 + k h``.
+
+    Every clocked form here keeps its start time two slots before ``h_offset`` and the steps taken ``k`` one
+    before it; ``tbx_advance`` counts ``k``.
+
+    Parameters
+    ----------
+    blk : GuidedPilotBlock or TrafficLinkBlock
+        The block, on its C engine.
+    t0 : float
+        Start time [s].
+    h : float
+        The block's step [s].
+    """
+    blk._c_reset()
+    k = blk._c_engine.form.h_offset
+    blk._c_io[k - 2], blk._c_io[k - 1], blk._c_io[k] = t0, 0.0, h
+
+
 def _vars(names, first: int, units=None, starts=None) -> list[CVariable]:
     units = units or [""] * len(names)
     starts = starts or [0.0] * len(names)
@@ -134,8 +154,8 @@ TB_EXPORT int tbx_advance(double* io) {{
 def guided_pilot_form(blk) -> CForm:
     """The C form of a :class:`~testbed.rta.blocks.GuidedPilotBlock` (its parameters as buffer parameters).
 
-    The pilot's clock is ``t0 + k h`` (``k`` steps taken, ``h`` the block's step, written at set-up), which is the
-    master's ``t`` for a block stepped at every communication point.
+    The pilot's clock is ``t0 + k h`` (``k`` steps taken, ``h`` the block's step; :func:`start_clock`), which is
+    the master's ``t`` for a block stepped at every communication point.
 
     Parameters
     ----------
@@ -284,10 +304,12 @@ _LINK_C = r"""
 #define ST (OUT + NOUT)
 #define Q {q}
 #define H {h}
-/* state: steps taken, start time, index of the next sample, the samples in flight (count, first, ring of
-   (time, states)), the delivered sample (set, time, states), the intents in flight (count, first, ring of
-   (time, intents)) and the delivered intents */
-enum {{ K, T0, M, QN, QH, HSET, HT, IN, IH, HELD }};
+/* state: index of the next sample, the samples in flight (count, first, ring of (time, states)), the delivered
+   sample (set, time, states), the intents in flight (count, first, ring of (time, intents)), the delivered intents,
+   then the clock */
+enum {{ M, QN, QH, HSET, HT, IN, IH, HELD }};
+#define T0 (H - 2 - ST) /* the clock (start_clock in Python): start time and steps taken, just before h */
+#define K (H - 1 - ST)
 #define INT (HELD + NA * NF)
 #define QUEUE (INT + NA)
 #define IQ (QUEUE + Q * (1 + NA * NF))
@@ -303,7 +325,7 @@ static void gather(const double* io, double* x) {{
 TB_EXPORT void tbx_reset(double* io) {{
     double* s = io + ST;
     int i;
-    for (i = 0; i < IQ + Q * (1 + NA); ++i) s[i] = 0.0;
+    for (i = 0; i < H - ST; ++i) s[i] = 0.0;
     for (i = 0; i < NA; ++i) s[INT + i] = -1.0;
 }}
 
@@ -409,8 +431,7 @@ TB_EXPORT int tbx_advance(double* io) {{
 def link_form(blk) -> CForm:
     """The C form of a :class:`~testbed.rta.traffic.TrafficLinkBlock`: rings of the samples and intents in flight.
 
-    Its clock is ``t0 + k h`` as the pilot's (:func:`guided_pilot_form`): the block writes ``h`` at ``h_offset``
-    and ``t0`` in the second slot after the outputs.
+    Its clock is ``t0 + k h`` as the pilot's (:func:`start_clock`).
 
     Parameters
     ----------

@@ -80,7 +80,7 @@ from testbed.core.block import Port, PythonBlock
 from testbed.core.errors import ConfigurationError
 from testbed.native.cform import attach_c_engine
 from testbed.rta.blocks import RTAFilterBlock
-from testbed.rta.cforms import link_form, separation_form
+from testbed.rta.cforms import link_form, separation_form, start_clock
 from testbed.rta.engine import STATE_INPUTS, TRAFFIC_FIELDS
 from testbed.rta.terrain import map_constants
 
@@ -170,9 +170,7 @@ class TrafficLinkBlock(PythonBlock):
         self._sampled_at: float | None = None
         self._last: tuple[float, list[float]] | None = None
         if self.engine.engine == "c":
-            self._c_reset()
-            form = self._c_engine.form
-            self._c_io[form.outputs[-1].offset + 2], self._c_io[form.h_offset] = t0, self._step_h
+            start_clock(self, t0, self._step_h)
 
     def outputs_at(self, t, u):
         if self._last is not None and self._last[0] == t:
