@@ -172,9 +172,11 @@ class JSBSimBlock(Block):
         reports, gear-contact changes and "crash detected" notices, INFO
         messages in :attr:`log`.  False steps the model at JSBSim's debug
         level 0 (restored after each step; the level is global to the
-        process): no such report, and about 10-15 % less time per F-16 step,
+        process): no such report, and about 15 % less time per F-16 step,
         because JSBSim 1.3 opens an empty log record at every step otherwise
-        (measured on the 1.3.3 wheel).  Warnings and errors are unaffected.
+        (JSBSim 1.3.3 wheel; ``testbed bench predictive``,
+        ``run_reports_step_cost_ratio`` 1.16-1.21).  Warnings and errors are
+        unaffected.
 
     Attributes
     ----------

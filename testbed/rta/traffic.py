@@ -449,7 +449,7 @@ def collision_blocks(names: Sequence[str], *, latency: float = 0.1, period: floa
     n = len(names)
     for i, a in enumerate(names):
         others = names[:i] + names[i + 1:]
-        # airborne throughout: JSBSim's take-off, landing and crash reports cannot occur (run_reports, 10-15 % of a
+        # airborne throughout: JSBSim's take-off, landing and crash reports cannot occur (run_reports, ~15 % of a
         # step)
         blocks[a] = {"kind": "jsbsim", "aircraft": "f16", "trim": "full", "run_reports": False,
                      "ic": {"ic/h-sl-ft": 10000.0, "ic/vt-kts": 450.0, "ic/psi-true-deg": 0.0,

@@ -232,8 +232,10 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     * ``..._bypassed_...``: every filter bypassed (JSBSim, pilots, inner loops, link and master alone);
     * ``..._jsbsim_only_...`` and ``..._jsbsim_only_120hz_...``: the ``n`` F-16s alone in the master (their sticks
       held at 0, every output recorded): the ceiling of any diagram of ``n`` JSBSim F-16s on this machine;
-    * ``jsbsim_f16_step_us``: one bare JSBSim F-16 step (one instance, hot in cache), and the share of the step
-      loop's wall time at 60 Hz ``n`` of them would take.
+    * ``jsbsim_f16_step_us``: one bare JSBSim F-16 step (one instance, hot in cache, at debug level 0 as the
+      collision diagrams' ``run_reports = false`` steps it), the share of the step loop's wall time at 60 Hz ``n``
+      of them would take, and ``..._with_run_reports`` / ``run_reports_step_cost_ratio``: the same step at JSBSim's
+      default debug level, with the project's logger registered.
     """
     import tempfile
     from pathlib import Path
@@ -286,8 +288,11 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     m = min(a.shape[2], b.shape[2])
     out[f"collision_{n}_120hz_max_path_difference_ft"] = float(np.max(np.linalg.norm(a[:, :, :m] - b[:, :, :m],
                                                                                       axis=1)))
+    from testbed.blocks.jsbsim_logging import thread_router
+
+    thread_router().sink = []  # the project's logger, as every JSBSim block has it (its records kept, not printed)
     fdm = jsbsim.FGFDMExec(None)
-    fdm.set_debug_level(0)
+    level = fdm.get_debug_level()
     fdm.load_model("f16")
     fdm.set_dt(1.0 / 60.0)
     for k, v in {"ic/h-sl-ft": 10000.0, "ic/vt-kts": 450.0}.items():
@@ -296,9 +301,20 @@ def _collision_rtf(n: int = 8, stop: float = 30.0) -> dict:
     fdm["propulsion/set-running"] = -1
     for _ in range(60):
         fdm.run()
-    t0 = time.perf_counter()
-    for _ in range(1800):
-        fdm.run()
-    out["jsbsim_f16_step_us"] = (time.perf_counter() - t0) / 1800 * 1e6
+    # one bare step at JSBSim's debug level 0 (run_reports = false) and at its default (the reports kept),
+    # interleaved in blocks of 150 steps so that both see the same machine (30 s of flight in all, well above the
+    # ground: the untrimmed F-16 sinks from 10 000 ft)
+    times = {0: [], level: []}
+    for _ in range(6):
+        for lv in (0, level):
+            fdm.set_debug_level(lv)
+            t0 = time.perf_counter()
+            for _ in range(150):
+                fdm.run()
+            times[lv].append((time.perf_counter() - t0) / 150 * 1e6)
+    fdm.set_debug_level(level)
+    out["jsbsim_f16_step_us"] = float(np.median(times[0]))
+    out["jsbsim_f16_step_us_with_run_reports"] = float(np.median(times[level]))
+    out["run_reports_step_cost_ratio"] = out["jsbsim_f16_step_us_with_run_reports"] / out["jsbsim_f16_step_us"]
     out[f"collision_{n}_jsbsim_share_of_loop"] = n * out["jsbsim_f16_step_us"] * 1e-6 * 60.0 * stop / loop_60
     return out

@@ -48,7 +48,7 @@ class JSBSimConfig(BlockConfigBase):
     use_aircraft_data: bool = Field(True, description="Use aircraft/<name>/aircraft.toml (default ICs, trim mode).")
     run_reports: bool = Field(True, description="Keep JSBSim's run-time reports in the block's log (take-off, "
                                                 "landing, gear contact, crash detected); false steps it at JSBSim's "
-                                                "debug level 0, 10-15 % faster per step (an airborne aircraft makes "
+                                                "debug level 0, about 15 % faster per step (an airborne aircraft makes "
                                                 "no such report).")
 
     def build(self, name: str, ctx: BuildContext):
